@@ -1,0 +1,52 @@
+"""mptsc: model predictive trajectory set control (Makarow et al., IEEE CCTA 2017).
+
+The controller predicts, with a linear model, one trajectory per value of a sparse input set
+(input held constant over the horizon), scores each with a quadratic cost and applies the
+cheapest. Public names are loaded lazily, so ``import mptsc`` (and the CLI's start-up) stays
+cheap and pulls in none of ``tuning``, ``hil``, ``plant_models``, ``ray`` or ``can``.
+"""
+
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+__version__ = "0.1.0"
+
+_LAZY = {
+    "TrajectorySetController": "mptsc.controller",
+    "ControllerTables": "mptsc.kernel",
+    "equidistant_inputs": "mptsc.inputs",
+    "prediction_matrices": "mptsc.prediction",
+    "InputRateModel": "mptsc.input_rate",
+    "input_rate_form": "mptsc.input_rate",
+    "LuenbergerObserver": "mptsc.observer",
+    "LqrController": "mptsc.lqr",
+    "lqr_gain": "mptsc.lqr",
+    "fit_percent": "mptsc.fit",
+}
+
+__all__ = sorted(_LAZY)
+
+if TYPE_CHECKING:  # pragma: no cover
+    from mptsc.controller import TrajectorySetController
+    from mptsc.fit import fit_percent
+    from mptsc.input_rate import InputRateModel, input_rate_form
+    from mptsc.inputs import equidistant_inputs
+    from mptsc.kernel import ControllerTables
+    from mptsc.lqr import LqrController, lqr_gain
+    from mptsc.observer import LuenbergerObserver
+    from mptsc.prediction import prediction_matrices
+
+
+def __getattr__(name: str) -> Any:
+    module = _LAZY.get(name)
+    if module is None:
+        raise AttributeError(f"module 'mptsc' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(list(globals()) + __all__)

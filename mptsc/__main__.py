@@ -1,0 +1,5 @@
+import sys
+
+from mptsc.cli import main
+
+sys.exit(main())

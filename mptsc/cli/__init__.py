@@ -1,0 +1,68 @@
+"""The ``mptsc`` command line: a thin shell over library functions.
+
+Every subcommand is one module in this package exposing ``add_subparser(subparsers)``; the
+module registers its parser and sets ``func`` (called with the parsed arguments, returning an
+exit code). Subcommand modules import the heavy packages (tuning, hil, plant_models, ray, can)
+only inside ``func``, so ``mptsc --help`` and ``import mptsc`` stay fast.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import pkgutil
+import sys
+from collections.abc import Sequence
+
+#: Subcommand modules, in the order ``mptsc --help`` lists them; others found in the package follow.
+_ORDER = ("tune", "simulate", "paper", "identify", "front", "export", "bench", "benchmark")
+
+
+class CliError(Exception):
+    """An error meant for the user: printed as one ``error: ...`` line without a traceback."""
+
+
+def _subcommand_modules() -> list[str]:
+    found = {
+        info.name
+        for info in pkgutil.iter_modules(__path__)
+        if not info.name.startswith("_") and not info.ispkg
+    }
+    ordered = [name for name in _ORDER if name in found]
+    return ordered + sorted(found - set(ordered))
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the top-level parser with every subcommand registered."""
+    parser = argparse.ArgumentParser(
+        prog="mptsc",
+        description="Model predictive trajectory set control: tune, simulate and test on benches.",
+    )
+    parser.add_argument("--debug", action="store_true", help="show full tracebacks on errors")
+    subparsers = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in _subcommand_modules():
+        importlib.import_module(f"{__name__}.{name}").add_subparser(subparsers)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point of the ``mptsc`` console script; returns the process exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if getattr(args, "func", None) is None:
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except KeyboardInterrupt:
+        print("error: interrupted", file=sys.stderr)
+        return 130
+    except Exception as exc:  # noqa: BLE001 - the CLI's one place that turns errors into a line
+        if args.debug:
+            raise
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,1 @@
+"""Benchmark targets of ``mptsc benchmark``: one module each (``add_arguments``, ``run``)."""

@@ -1,0 +1,227 @@
+"""The compiled MPTSC step: score every candidate input and pick the cheapest (numba).
+
+The tables are computed once per controller (see :class:`mptsc.controller.TrajectorySetController`);
+the step itself only does arithmetic on them. Other compiled code (closed-loop simulations, the
+bench emulator) calls :func:`select_index` inside its own ``@njit`` loop with a
+:class:`ControllerTables` and a :class:`Workspace`; nothing here allocates or validates.
+
+Cost of candidate ``u_j`` (see the controller contract)::
+
+    J_j = Σ_l Δt_J λ^l ( w_lj ‖F (x̂_l − x_f)‖² + r u_j² ),  x̂_l = Φ_l x + Γ_l u_j,  Q = Fᵀ F
+    w_lj = ζ if (x̂_l[0] − x_ref)(x[0] − x_ref) < 0 else 1
+
+Loops run over candidates innermost with one accumulator per candidate, so a candidate's result
+does not depend on its position (no fastmath, no reassociation across candidates).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import NamedTuple
+
+import numpy as np
+from numba import njit
+
+#: |prediction| below which the fast path may skip the per-candidate finiteness check.
+_SAFE_MAGNITUDE = 1e300
+
+
+class ControllerTables(NamedTuple):
+    """Precomputed data of one controller; all arrays float64 C-contiguous unless noted.
+
+    phi (n_p, p, p), gamma (n_p, p): prediction tables; factor (m, p): Q = factorᵀ factor;
+    gamma_f (n_p, m) = factor @ gamma_l; inputs (n_u,); weights (n_p,) = Δt_J λ^l;
+    x_min, x_max (p,) (±inf where unbounded); bounded (n_b,) int64 indices with a finite bound;
+    reach (n_p, p) = max|u| |Γ_l| (how far an input can move a prediction).
+    """
+
+    phi: np.ndarray
+    gamma: np.ndarray
+    factor: np.ndarray
+    gamma_f: np.ndarray
+    inputs: np.ndarray
+    weights: np.ndarray
+    r: float
+    zeta: float
+    x_min: np.ndarray
+    x_max: np.ndarray
+    bounded: np.ndarray
+    reach: np.ndarray
+
+
+class Workspace(NamedTuple):
+    """Scratch buffers of one step: b (n_p, p), z (n_p, m), square (n_u,), costs (n_u,), violation (n_u,)."""
+
+    b: np.ndarray
+    z: np.ndarray
+    square: np.ndarray
+    costs: np.ndarray
+    violation: np.ndarray
+
+
+def make_workspace(tables: ControllerTables) -> Workspace:
+    """Allocate the scratch buffers for ``tables`` (one per thread or loop that steps)."""
+    n_p, p = tables.gamma.shape
+    m = tables.factor.shape[0]
+    n_u = tables.inputs.shape[0]
+    return Workspace(
+        np.zeros((n_p, p)), np.zeros((n_p, m)), np.zeros(n_u), np.zeros(n_u), np.zeros(n_u)
+    )
+
+
+@njit(cache=True)
+def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
+    """Fill ``work.costs`` (J_j) and ``work.violation`` (Σ box violation, +inf if non-finite)."""
+    phi = tables.phi
+    gamma = tables.gamma
+    factor = tables.factor
+    gamma_f = tables.gamma_f
+    inputs = tables.inputs
+    n_p, p = gamma.shape
+    m = factor.shape[0]
+    n_u = inputs.shape[0]
+    b = work.b
+    z = work.z
+    square = work.square
+    costs = work.costs
+    violation = work.violation
+    x_ref = x_f[0]
+    side = x[0] - x_ref
+    r = tables.r
+    zeta = tables.zeta
+
+    safe = True
+    for l in range(n_p):
+        for i in range(p):
+            s = 0.0
+            for k in range(p):
+                s += phi[l, i, k] * x[k]
+            b[l, i] = s
+            if not (abs(s) + tables.reach[l, i] < _SAFE_MAGNITUDE):
+                safe = False
+        for q in range(m):
+            s = 0.0
+            for k in range(p):
+                s += factor[q, k] * (b[l, k] - x_f[k])
+            z[l, q] = s
+
+    for j in range(n_u):
+        costs[j] = 0.0
+        violation[j] = 0.0
+    for l in range(n_p):
+        for j in range(n_u):
+            square[j] = 0.0
+        for q in range(m):
+            zq = z[l, q]
+            hq = gamma_f[l, q]
+            for j in range(n_u):
+                e = zq + inputs[j] * hq
+                square[j] += e * e
+        weight = tables.weights[l]
+        a0 = b[l, 0] - x_ref
+        g0 = gamma[l, 0]
+        for j in range(n_u):
+            u = inputs[j]
+            crossed = (a0 + u * g0) * side < 0.0
+            w = zeta if crossed else 1.0
+            costs[j] += weight * (w * square[j] + r * u * u)
+        if safe:
+            for n in range(tables.bounded.shape[0]):
+                i = tables.bounded[n]
+                bl = b[l, i]
+                g = gamma[l, i]
+                lo = tables.x_min[i]
+                hi = tables.x_max[i]
+                for j in range(n_u):
+                    xh = bl + inputs[j] * g
+                    violation[j] += max(0.0, xh - hi, lo - xh)
+        else:
+            for i in range(p):
+                bl = b[l, i]
+                g = gamma[l, i]
+                lo = tables.x_min[i]
+                hi = tables.x_max[i]
+                for j in range(n_u):
+                    xh = bl + inputs[j] * g
+                    if not math.isfinite(xh):
+                        violation[j] = math.inf
+                    elif xh > hi:
+                        violation[j] += xh - hi
+                    elif xh < lo:
+                        violation[j] += lo - xh
+
+
+@njit(cache=True)
+def choose_index(costs, violation):  # pragma: no cover - compiled
+    """Index of the feasible candidate with the least cost (ties: lower index); if none is
+    feasible (zero violation and finite cost), the least violation, then the least cost."""
+    best = -1
+    best_cost = math.inf
+    for j in range(costs.shape[0]):
+        c = costs[j]
+        if violation[j] == 0.0 and c < best_cost:
+            best = j
+            best_cost = c
+    if best >= 0:
+        return best
+    best = 0
+    best_violation = violation[0]
+    best_cost = costs[0] if costs[0] < math.inf else math.inf
+    for j in range(1, costs.shape[0]):
+        v = violation[j]
+        c = costs[j] if costs[j] < math.inf else math.inf
+        if v < best_violation or (v == best_violation and c < best_cost):
+            best = j
+            best_violation = v
+            best_cost = c
+    return best
+
+
+@njit(cache=True)
+def select_index(tables, x, x_f, work):  # pragma: no cover - compiled
+    """One MPTSC step: the index into ``tables.inputs`` of the input to apply at state ``x`` (p,)
+    with target state ``x_f`` (p,). Call from compiled loops; ``work`` from :func:`make_workspace`."""
+    evaluate_candidates(tables, x, x_f, work)
+    return choose_index(work.costs, work.violation)
+
+
+@njit(cache=True)
+def feasible_costs(tables, x, x_f, work, out):  # pragma: no cover - compiled
+    """Write J_j into ``out`` (n_u,), +inf where candidate j is infeasible."""
+    evaluate_candidates(tables, x, x_f, work)
+    for j in range(out.shape[0]):
+        c = work.costs[j]
+        out[j] = c if (work.violation[j] == 0.0 and c < math.inf) else math.inf
+
+
+@njit(cache=True)
+def _all_finite(x, x_f):  # pragma: no cover - compiled
+    for k in range(x.shape[0]):
+        if not (math.isfinite(x[k]) and math.isfinite(x_f[k])):
+            return False
+    return True
+
+
+@njit(cache=True)
+def checked_select_index(tables, x, x_f, work):  # pragma: no cover - compiled
+    """:func:`select_index` for the Python entry: returns -1 if ``x`` or ``x_f`` is not finite."""
+    if not _all_finite(x, x_f):
+        return -1
+    return select_index(tables, x, x_f, work)
+
+
+@njit(cache=True)
+def checked_feasible_costs(tables, x, x_f, work, out):  # pragma: no cover - compiled
+    """:func:`feasible_costs` for the Python entry: returns False if ``x`` or ``x_f`` is not finite."""
+    if not _all_finite(x, x_f):
+        return False
+    feasible_costs(tables, x, x_f, work, out)
+    return True
+
+
+def entry_point(dispatcher, *args):
+    """The compiled entry of ``dispatcher`` for the types of ``args``, skipping per-call type
+    dispatch (about 2 µs for a NamedTuple of arrays). Compiles, or loads from the disk cache."""
+    from numba import typeof
+
+    return dispatcher.compile(tuple(typeof(a) for a in args))

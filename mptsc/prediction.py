@@ -1,0 +1,44 @@
+"""Prediction tables ``x̂_l = Φ_l x + Γ_l u`` for an input held constant over the horizon."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import numpy as np
+
+from mptsc.discretize import zoh
+
+PredictionMode = Literal["exact", "euler"]
+
+
+def prediction_matrices(
+    A: np.ndarray, b: np.ndarray, t_p: float, n_points: int, mode: PredictionMode = "exact"
+) -> tuple[np.ndarray, np.ndarray]:
+    """Return (Φ, Γ) of shapes (n_points, p, p) and (n_points, p) for ``t_l = l t_p / n_points``.
+
+    ``A`` (p, p) and ``b`` (p,) are a continuous-time model ``dx/dt = A x + b u`` (time in s).
+    ``mode="exact"``: ``Φ_l = expm(A t_l)``, ``Γ_l = ∫_0^{t_l} expm(A s) ds b`` (augmented expm).
+    ``mode="euler"``: explicit Euler with ``Δt_J = t_p / n_points``: ``Φ_l = (I + A Δt_J)^l``,
+    ``Γ_l = Σ_{m<l} (I + A Δt_J)^m b Δt_J`` (the paper's section II).
+    """
+    p = A.shape[0]
+    dt = t_p / n_points
+    phi = np.empty((n_points, p, p))
+    gamma = np.empty((n_points, p))
+    if mode == "exact":
+        # Each point directly (repeated products of the one-interval map accumulate rounding).
+        for l in range(n_points):
+            phi[l], gamma[l] = zoh(A, b, dt * (l + 1))
+    elif mode == "euler":
+        # Powers of [[I + A Δt, b Δt], [0, 1]] hold (Φ_l, Γ_l) in their blocks.
+        step = np.eye(p + 1)
+        step[:p, :p] += A * dt
+        step[:p, p] = b * dt
+        power = np.eye(p + 1)
+        for l in range(n_points):
+            power = step @ power
+            phi[l] = power[:p, :p]
+            gamma[l] = power[:p, p]
+    else:
+        raise ValueError(f"prediction: expected 'exact' or 'euler', got {mode!r}")
+    return phi, gamma
