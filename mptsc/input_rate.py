@@ -48,7 +48,7 @@ class InputRateModel:
         rhs[p] = ref
         solution, *_ = np.linalg.lstsq(system, rhs, rcond=None)
         residual = np.linalg.norm(system @ solution - rhs)
-        if residual > 1e-9 * max(1.0, abs(ref)):
+        if residual > 1e-9 * max(1.0, abs(ref)) * np.linalg.norm(system) * max(1.0, np.linalg.norm(solution)):
             raise ValueError(f"x_ref: the model has no equilibrium with x1 = {ref}")
         return solution
 

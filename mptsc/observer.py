@@ -9,19 +9,26 @@ from mptsc.checks import finite_array, finite_scalar, state_space
 from mptsc.discretize import zoh
 
 
-def default_observer_poles(A: np.ndarray, dt: float, speed: float = 3.0) -> np.ndarray:
-    """Discrete poles ``exp(speed · s_i · dt)`` from the continuous model poles s_i (made
-    distinct, since a single output allows each pole once), shape (p,)."""
-    poles = np.linalg.eigvals(A).astype(complex) * speed
-    p = poles.size
-    slowest = max(float(np.max(np.abs(poles))), 1.0 / dt * 1e-3)
-    for i in range(p):  # separate repeated or zero poles so place_poles can assign them
-        while any(abs(poles[i] - poles[j]) < 1e-6 * slowest for j in range(i)):
-            poles[i] = poles[i] * 1.05 - 0.05 * slowest
-        if abs(poles[i]) < 1e-9 * slowest:
-            poles[i] = -0.1 * slowest * (i + 1)
-    discrete = np.exp(poles * dt)
-    return discrete
+def default_observer_poles(
+    A: np.ndarray, dt: float, speed: float = 3.0, min_damping: float = 0.7
+) -> np.ndarray:
+    """Discrete observer poles ``exp(s'_i dt)``, shape (p,): each continuous model pole s_i moved
+    to ``speed |s_i|`` with a damping ratio of at least ``min_damping``; poles at the origin
+    (integrators) get the slowest non-zero speed. Poles are made distinct (one output allows
+    each pole once)."""
+    model = np.linalg.eigvals(A).astype(complex)
+    magnitudes = np.abs(model)
+    floor = float(np.min(magnitudes[magnitudes > 0], initial=1.0 / (100.0 * dt)))
+    poles = []
+    for s in model:
+        omega = speed * max(abs(s), floor)
+        damping = max(-s.real / abs(s) if abs(s) > 0 else 1.0, min_damping)
+        imag = np.sqrt(max(0.0, 1.0 - damping**2)) * np.sign(s.imag)
+        candidate = omega * complex(-damping, imag)
+        while any(abs(candidate - other) < 1e-6 * omega for other in poles):
+            candidate = complex(candidate.real * 1.05, candidate.imag)
+        poles.append(candidate)
+    return np.exp(np.array(poles) * dt)
 
 
 class LuenbergerObserver:
