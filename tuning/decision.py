@@ -1,0 +1,96 @@
+"""Choosing from a Pareto front (minimization): knee point, pseudo-weights, dominance, hypervolume.
+
+Thin wrappers over pymoo's decision making (``HighTradeoffPoints``, ``PseudoWeights``) and
+indicator (``HV``), with the edge cases a front of a few points brings.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from pymoo.indicators.hv import HV
+from pymoo.mcdm.high_tradeoff import HighTradeoffPoints
+from pymoo.mcdm.pseudo_weights import PseudoWeights
+
+
+def _objectives(F: object) -> np.ndarray:
+    array = np.asarray(F, dtype=float)
+    if array.ndim != 2 or array.shape[0] == 0:
+        raise ValueError(f"F: expected a non-empty (n, m) array of objectives, got {array.shape}")
+    if not np.all(np.isfinite(array)):
+        raise ValueError("F: objectives must be finite")
+    return array
+
+
+def normalize(F: object) -> np.ndarray:
+    """Scale each objective of F (n, m) to [0, 1] over the set (a constant objective becomes 0)."""
+    array = _objectives(F)
+    low, high = array.min(axis=0), array.max(axis=0)
+    span = np.where(high > low, high - low, 1.0)
+    return (array - low) / span
+
+
+def closest_to_ideal(F: object) -> int:
+    """Index of the point nearest (Euclidean, normalized objectives) to the ideal point."""
+    return int(np.argmin(np.linalg.norm(normalize(F), axis=1)))
+
+
+def knee_index(F: object) -> int:
+    """The knee of a front F (n, m): pymoo's high trade-off point (largest least gain per unit
+    sacrifice, normalized objectives); among several, the nearest to the ideal point; if pymoo
+    finds none (small or flat fronts), the point nearest to the ideal point."""
+    scaled = normalize(F)
+    if scaled.shape[0] < 3:
+        return closest_to_ideal(scaled)
+    found = HighTradeoffPoints().do(scaled)
+    if found is None or len(found) == 0:
+        return closest_to_ideal(scaled)
+    found = np.asarray(found, dtype=int).reshape(-1)
+    return int(found[np.argmin(np.linalg.norm(scaled[found], axis=1))])
+
+
+def weighted_index(F: object, weights: object) -> int:
+    """Index chosen by pymoo's pseudo-weights for ``weights`` (m,) (>= 0, normalized here)."""
+    array = _objectives(F)
+    w = np.asarray(weights, dtype=float).reshape(-1)
+    if w.shape != (array.shape[1],) or not np.all(np.isfinite(w)) or np.any(w < 0) or w.sum() <= 0:
+        raise ValueError(
+            f"weights: expected {array.shape[1]} non-negative numbers with a positive sum, got {weights!r}"
+        )
+    varying = array.max(axis=0) > array.min(axis=0)  # a constant objective decides nothing
+    if array.shape[0] == 1 or not varying.any() or w[varying].sum() == 0:
+        return closest_to_ideal(array)
+    scaled = normalize(array)[:, varying]
+    picker = PseudoWeights(w[varying] / w[varying].sum(), ideal=np.zeros(scaled.shape[1]),
+                           nadir=np.ones(scaled.shape[1]))
+    return int(picker.do(scaled))
+
+
+def dominates(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """Boolean matrix (len(a), len(b)): a[i] dominates b[j] (<= in all, < in one objective)."""
+    a = np.asarray(a, dtype=float)[:, None, :]
+    b = np.asarray(b, dtype=float)[None, :, :]
+    return np.all(a <= b, axis=2) & np.any(a < b, axis=2)
+
+
+def non_dominated_mask(F: object) -> np.ndarray:
+    """Boolean (n,): True where no other point of F dominates the point (duplicates all kept)."""
+    array = np.asarray(F, dtype=float)
+    if array.shape[0] == 0:
+        return np.zeros(0, dtype=bool)
+    return ~dominates(array, array).any(axis=0)
+
+
+def dominated_share(F_a: object, F_b: object) -> float:
+    """Share (0..1) of the points of front A that some point of front B dominates."""
+    a = _objectives(F_a)
+    b = _objectives(F_b)
+    return float(dominates(b, a).any(axis=0).mean())
+
+
+def hypervolume(F: object, reference: object) -> float:
+    """Hypervolume (pymoo ``HV``) of F (n, m) against ``reference`` (m,); 0 for an empty F."""
+    ref = np.asarray(reference, dtype=float).reshape(-1)
+    array = np.asarray(F, dtype=float).reshape(-1, ref.size)
+    if array.shape[0] == 0:
+        return 0.0
+    return float(HV(ref_point=ref).do(array))
