@@ -1,0 +1,349 @@
+"""Compiled closed loops: observer + controller (MPTSC in input-rate form, or the PID baseline)
++ plant, batched over candidates and scenarios in ONE compiled call.
+
+A plant is a pair of compiled functions passed into the loop (numba specialises the loop per
+plant): ``step(params, state, u) -> y`` advances one control sample in place and returns the
+measured x1 after it; ``position(params, state) -> x1`` is the true position (used for metrics).
+:data:`LINEAR_PLANT` (exact ZOH of a linear model, optional Gaussian sensor noise) is here; the
+valve's pair lives in :mod:`tuning.valve_plant` (wrapping ``plant_models.valve``).
+
+Per sample k (dt = one control sample; at 10 kHz observer, controller and the valve substeps
+all run here)::
+
+    z = [x̂, u] (input-rate) or x̂           controller state (x̂ = true state if no observer)
+    v = inputs[select_index(tables, z, x_ref · eq1, work)]
+    u = clip(u + v dt, u_min, u_max)         (input-rate; direct form: u = v)
+    x̂ ← Φ x̂ + Γ u + L (y − x̂1);   y ← plant.step(u)
+
+Noise: numba's generator is seeded per (candidate, scenario) with ``seeds[c, s]``, so a run does
+not depend on how candidates are grouped into calls.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from mptsc.kernel import ControllerTables, Workspace, select_index
+from mptsc.prediction import prediction_matrices
+from tuning.pid import N_STATE as PID_STATES
+from tuning.pid import pid_step
+
+#: |x1| above which a run counts as diverged (position units)
+DIVERGED = 1e6
+
+STATUS_OK = 0
+STATUS_DIVERGED = 1
+
+
+# ------------------------------------------------------------------------------ linear plant
+
+
+@njit(cache=True)
+def linear_step(params, state, u):  # pragma: no cover - compiled
+    """params = [p, noise_std, Φ (p·p row-major), Γ (p)]; state (p,)."""
+    p = int(params[0])
+    noise = params[1]
+    tmp0 = 0.0
+    new = np.empty(p)
+    for i in range(p):
+        s = params[2 + p * p + i] * u
+        for k in range(p):
+            s += params[2 + i * p + k] * state[k]
+        new[i] = s
+    for i in range(p):
+        state[i] = new[i]
+    tmp0 = state[0]
+    if noise > 0.0:
+        tmp0 += noise * np.random.standard_normal()
+    return tmp0
+
+
+@njit(cache=True)
+def linear_position(params, state):  # pragma: no cover - compiled
+    return state[0]
+
+
+def linear_params(A: np.ndarray, B: np.ndarray, dt: float, noise_std: float) -> np.ndarray:
+    from mptsc.discretize import zoh
+
+    Phi, Gamma = zoh(np.asarray(A, float), np.asarray(B, float).reshape(-1), dt)
+    p = Phi.shape[0]
+    return np.concatenate([[float(p), float(noise_std)], Phi.reshape(-1), Gamma])
+
+
+# ------------------------------------------------------------------------------ the loop
+
+
+@njit(cache=True)
+def _run_one(
+    step_fn, pos_fn, plant_params, state,
+    tables, work, use_pid, pid_gains, pid_state,
+    obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1,
+    u_min, u_max, u0, dt, start, target, n_pre, n_steps,
+    y_out, x_out, u_out, xhat_out,
+):  # pragma: no cover - compiled
+    p = obs_Phi.shape[0]
+    pc = eq1.shape[0]
+    z = np.zeros(pc)
+    x_f = np.zeros(pc)
+    xhat = np.zeros(p)
+    new = np.zeros(p)
+    for i in range(p):
+        xhat[i] = start * eq1[i]
+    u = u0
+    y = pos_fn(plant_params, state)
+    for k in range(n_pre + n_steps):
+        ref = start if k < n_pre else target
+        if use_pid:
+            u = pid_step(pid_gains, pid_state, ref, y, dt, u_min, u_max)
+        else:
+            for i in range(pc):
+                x_f[i] = ref * eq1[i]
+            for i in range(p):
+                z[i] = xhat[i] if observer_on else state[i]
+            if input_rate:
+                z[p] = u
+            idx = select_index(tables, z, x_f, work)
+            v = tables.inputs[idx]
+            if input_rate:
+                u = min(max(u + v * dt, u_min), u_max)
+            else:
+                u = v
+        j = k - n_pre
+        if j >= 0:
+            y_out[j] = y
+            x_out[j] = pos_fn(plant_params, state)
+            u_out[j] = u
+            for i in range(p):
+                xhat_out[j, i] = xhat[i]
+        innovation = y - xhat[0]
+        for i in range(p):
+            s = obs_Gamma[i] * u + obs_L[i] * innovation
+            for m in range(p):
+                s += obs_Phi[i, m] * xhat[m]
+            new[i] = s
+        for i in range(p):
+            xhat[i] = new[i]
+        y = step_fn(plant_params, state, u)
+        if not (abs(y) < DIVERGED) or not math.isfinite(xhat[0]) or not (abs(xhat[0]) < 1e12):
+            if j >= 0:
+                for jj in range(j + 1, n_steps):
+                    y_out[jj] = np.nan
+                    x_out[jj] = np.nan
+                    u_out[jj] = np.nan
+            else:
+                for jj in range(n_steps):
+                    y_out[jj] = np.nan
+                    x_out[jj] = np.nan
+                    u_out[jj] = np.nan
+            return STATUS_DIVERGED
+    return STATUS_OK
+
+
+@njit(cache=True)
+def run_batch(
+    step_fn, pos_fn, plant_params, states, seeds,
+    phi, gamma, factor, gamma_f, inputs, weights, r, zeta, x_min, x_max, bounded, reach,
+    use_pid, pid_gains,
+    obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1,
+    u_min, u_max, u0, dt, starts, targets, n_pre, n_steps,
+    y_out, x_out, u_out, xhat_out, status_out,
+):  # pragma: no cover - compiled
+    """All candidates c x scenarios s: plant_params (S, P), states (C, S, n), seeds (C, S),
+    tables stacked over C, pid_gains (C, 5), u0 (S,), starts/targets (S,), n_steps (S,)
+    (outputs padded to the longest: y_out/x_out/u_out (C, S, N), xhat_out (C, S, N, p))."""
+    n_c = states.shape[0]
+    n_s = states.shape[1]
+    for c in range(n_c):
+        tables = ControllerTables(
+            phi[c], gamma[c], factor[c], gamma_f[c], inputs, weights[c], r, zeta[c],
+            x_min, x_max, bounded, reach[c],
+        )
+        work = make_workspace_nb(tables)
+        for s in range(n_s):
+            np.random.seed(seeds[c, s])
+            pstate = np.zeros(PID_STATES)
+            status_out[c, s] = _run_one(
+                step_fn, pos_fn, plant_params[s], states[c, s],
+                tables, work, use_pid, pid_gains[c], pstate,
+                obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1,
+                u_min, u_max, u0[s], dt, starts[s], targets[s], n_pre, n_steps[s],
+                y_out[c, s], x_out[c, s], u_out[c, s], xhat_out[c, s],
+            )
+
+
+@njit(cache=True)
+def make_workspace_nb(tables):  # pragma: no cover - compiled
+    n_p, p = tables.gamma.shape
+    m = tables.factor.shape[0]
+    n_u = tables.inputs.shape[0]
+    return Workspace(np.zeros((n_p, p)), np.zeros((n_p, m)), np.zeros(n_u), np.zeros(n_u), np.zeros(n_u))
+
+
+# ------------------------------------------------------------------------------ Python side
+
+
+@dataclass
+class LoopSetup:
+    """Everything fixed for a job: plant functions, model, observer, input set, bounds."""
+
+    step_fn: object
+    pos_fn: object
+    model_A: np.ndarray  # controller model (p, p)
+    model_B: np.ndarray
+    dt: float
+    kind: str  # "mptsc" | "pid"
+    input_rate: bool
+    observer_on: bool
+    inputs: np.ndarray
+    ctrl_A: np.ndarray  # augmented if input-rate
+    ctrl_B: np.ndarray
+    x_min: np.ndarray
+    x_max: np.ndarray
+    eq1: np.ndarray
+    q_diag: np.ndarray  # (pc,)
+    active: np.ndarray  # rows of the Q factor
+    r: float
+    n_points: int
+    prediction: str
+    u_min: float
+    u_max: float
+    obs_Phi: np.ndarray
+    obs_Gamma: np.ndarray
+    obs_L: np.ndarray
+
+
+def make_setup(cfg, model_A, model_B, step_fn, pos_fn) -> LoopSetup:
+    """Build the fixed part of the loop from a :class:`tuning.config.TuneConfig`."""
+    from mptsc.input_rate import input_rate_form
+    from mptsc.inputs import equidistant_inputs
+    from mptsc.observer import LuenbergerObserver, default_observer_poles
+
+    c = cfg.controller
+    A = np.asarray(model_A, float)
+    B = np.asarray(model_B, float).reshape(-1)
+    p = A.shape[0]
+    dt = cfg.plant.sample_time_s
+    aug = input_rate_form(A, B)
+    eq_plant = aug.equilibrium(1.0)  # [x (p), u_ss]
+    if c.input_rate:
+        ctrl_A, ctrl_B = aug.A, aug.B
+        inputs = equidistant_inputs(c.v_min, c.v_max, c.n_u)
+        x_min, x_max = aug.state_bounds(c.u_min, c.u_max)
+        eq1 = eq_plant
+    else:
+        ctrl_A, ctrl_B = A, B
+        inputs = equidistant_inputs(c.u_min, c.u_max, c.n_u)
+        x_min, x_max = np.full(p, -np.inf), np.full(p, np.inf)
+        eq1 = eq_plant[:p]
+    pc = ctrl_A.shape[0]
+    q = np.zeros(pc)
+    given = np.asarray(c.q_diag, float)[:pc]
+    q[: given.size] = given
+    active = np.array(sorted({0, 1} | {i for i in range(pc) if q[i] > 0}), dtype=np.int64)
+    obs = LuenbergerObserver(A, B, dt, default_observer_poles(A, dt, cfg.observer.speed))
+    return LoopSetup(
+        step_fn=step_fn, pos_fn=pos_fn, model_A=A, model_B=B, dt=dt, kind=c.kind,
+        input_rate=c.input_rate, observer_on=cfg.observer.enabled, inputs=inputs,
+        ctrl_A=ctrl_A, ctrl_B=ctrl_B, x_min=np.asarray(x_min, float), x_max=np.asarray(x_max, float),
+        eq1=np.ascontiguousarray(eq1), q_diag=q, active=active, r=c.r, n_points=c.n_points,
+        prediction=c.prediction, u_min=c.u_min, u_max=c.u_max,
+        obs_Phi=np.ascontiguousarray(obs.Phi), obs_Gamma=np.ascontiguousarray(obs.Gamma),
+        obs_L=np.ascontiguousarray(obs.L),
+    )
+
+
+def stack_tables(setup: LoopSetup, params: list[dict]) -> dict:
+    """Controller tables of each candidate (MPTSC params dicts q11,q22,zeta,lambda,t_p),
+    stacked along a leading candidate axis."""
+    n = len(params)
+    pc = setup.ctrl_A.shape[0]
+    n_p = setup.n_points
+    m = setup.active.size
+    phi = np.zeros((n, n_p, pc, pc))
+    gamma = np.zeros((n, n_p, pc))
+    factor = np.zeros((n, m, pc))
+    gamma_f = np.zeros((n, n_p, m))
+    weights = np.zeros((n, n_p))
+    zeta = np.zeros(n)
+    reach = np.zeros((n, n_p, pc))
+    umax = float(np.max(np.abs(setup.inputs)))
+    for i, prm in enumerate(params):
+        if setup.kind != "mptsc":
+            phi[i] = np.eye(pc)
+            continue
+        ph, ga = prediction_matrices(setup.ctrl_A, setup.ctrl_B, float(prm["t_p"]), n_p, setup.prediction)
+        q = setup.q_diag.copy()
+        q[0] = prm["q11"]
+        q[1] = prm["q22"]
+        for row, col in enumerate(setup.active):
+            factor[i, row, col] = math.sqrt(q[col])
+        phi[i] = ph
+        gamma[i] = ga
+        gamma_f[i] = ga @ factor[i].T
+        weights[i] = (prm["t_p"] / n_p) * float(prm["lambda"]) ** np.arange(1, n_p + 1, dtype=float)
+        zeta[i] = prm["zeta"]
+        reach[i] = umax * np.abs(ga)
+    bounded = np.flatnonzero(np.isfinite(setup.x_min) | np.isfinite(setup.x_max)).astype(np.int64)
+    return dict(phi=phi, gamma=gamma, factor=factor, gamma_f=gamma_f, weights=weights,
+                zeta=zeta, reach=reach, bounded=bounded)
+
+
+@dataclass
+class BatchResult:
+    y: np.ndarray  # (C, S, N) measured x1
+    x: np.ndarray  # (C, S, N) true x1
+    u: np.ndarray  # (C, S, N)
+    xhat: np.ndarray  # (C, S, N, p)
+    status: np.ndarray  # (C, S) STATUS_*
+    n_steps: np.ndarray  # (S,)
+    dt: float
+
+
+def simulate(
+    setup: LoopSetup,
+    params: list[dict],
+    plant_params: np.ndarray,
+    states: np.ndarray,
+    seeds: np.ndarray,
+    starts: np.ndarray,
+    targets: np.ndarray,
+    durations: np.ndarray,
+    pre_roll_s: float,
+    u0: np.ndarray,
+) -> BatchResult:
+    """Run every candidate (``params``: list of dicts) on every scenario in one compiled call."""
+    n_c = len(params)
+    n_s = len(starts)
+    dt = setup.dt
+    n_steps = np.array([int(round(d / dt)) for d in durations], dtype=np.int64)
+    n_max = int(n_steps.max())
+    n_pre = int(round(pre_roll_s / dt))
+    p = setup.obs_Phi.shape[0]
+    tables = stack_tables(setup, params)
+    pid_gains = np.zeros((n_c, 5))
+    if setup.kind == "pid":
+        for i, prm in enumerate(params):
+            pid_gains[i] = [prm["kp"], prm["ki"], prm["kd"], prm["kp_far"], prm["e_knee"]]
+    y = np.full((n_c, n_s, n_max), np.nan)
+    x = np.full((n_c, n_s, n_max), np.nan)
+    u = np.full((n_c, n_s, n_max), np.nan)
+    xhat = np.full((n_c, n_s, n_max, p), np.nan)
+    status = np.zeros((n_c, n_s), dtype=np.int64)
+    run_batch(
+        setup.step_fn, setup.pos_fn, np.ascontiguousarray(plant_params, dtype=np.float64),
+        np.ascontiguousarray(states, dtype=np.float64), np.ascontiguousarray(seeds, dtype=np.int64),
+        tables["phi"], tables["gamma"], tables["factor"], tables["gamma_f"], setup.inputs,
+        tables["weights"], float(setup.r), tables["zeta"], setup.x_min, setup.x_max,
+        tables["bounded"], tables["reach"],
+        setup.kind == "pid", pid_gains,
+        setup.obs_Phi, setup.obs_Gamma, setup.obs_L, bool(setup.observer_on), bool(setup.input_rate),
+        setup.eq1, float(setup.u_min), float(setup.u_max), np.asarray(u0, float), dt,
+        np.asarray(starts, float), np.asarray(targets, float), n_pre, n_steps,
+        y, x, u, xhat, status,
+    )
+    return BatchResult(y=y, x=x, u=u, xhat=xhat, status=status, n_steps=n_steps, dt=dt)

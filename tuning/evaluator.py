@@ -1,0 +1,145 @@
+"""The Evaluator interface and the simulation evaluator.
+
+``evaluate(candidates, scenarios) -> EvaluationResult(F, G, statuses, trace_refs)``:
+
+* a candidate's own fault (diverging or NaN run, parameters the controller rejects) becomes
+  finite penalties plus a constraint violation with status ``CANDIDATE_FAULT``;
+* an infrastructure fault (a worker died, the cluster went away) is never a penalty: the
+  parallel evaluator (:mod:`tuning.parallel`) retries it a bounded number of times and then
+  raises :class:`InfrastructureError`, which stops the run resumably.
+"""
+
+from __future__ import annotations
+
+import enum
+import os
+import socket
+import time
+from dataclasses import dataclass, field
+from typing import Protocol, Sequence
+
+import numpy as np
+
+from tuning.closed_loop import STATUS_OK, make_setup, simulate
+from tuning.metrics import (
+    PENALTY_VIOLATION,
+    MetricSettings,
+    aggregate,
+    constraints,
+    objectives,
+    penalty_metrics,
+    step_metrics,
+)
+from tuning.scenarios import Perturbation, controller_model, make_plant, scenario_arrays
+
+
+class Status(str, enum.Enum):
+    COMPLETE = "COMPLETE"
+    RETRIED = "RETRIED"
+    CANDIDATE_FAULT = "CANDIDATE_FAULT"
+    TIMEOUT = "TIMEOUT"
+    INTERRUPTED = "INTERRUPTED"
+    SCREENED_OUT = "SCREENED_OUT"
+
+
+class InfrastructureError(RuntimeError):
+    """Evaluation failed for reasons outside the candidate (after the retries)."""
+
+
+@dataclass(frozen=True)
+class Candidate:
+    id: str  # g<gen>-i<index>
+    params: dict  # decision variable name -> value (natural units)
+
+
+@dataclass
+class EvaluationResult:
+    F: np.ndarray  # (n, 3)
+    G: np.ndarray  # (n, n_constraints)
+    statuses: list[Status]
+    trace_refs: list[str | None]
+    metrics: np.ndarray | None = None  # (n, len(METRIC_NAMES)) aggregated
+    wall_time: np.ndarray | None = None  # (n,) s per candidate (chunk time / chunk size)
+    worker: list[str] = field(default_factory=list)
+
+
+class Evaluator(Protocol):
+    def evaluate(self, candidates: Sequence[Candidate], scenarios: Sequence) -> EvaluationResult: ...
+
+
+def worker_name() -> str:
+    return f"{socket.gethostname()}:{os.getpid()}"
+
+
+class SimulationEvaluator:
+    """Evaluates candidates in one compiled call per :meth:`evaluate` (the caller chunks)."""
+
+    def __init__(self, cfg, run_seed: int | None = None) -> None:
+        self.cfg = cfg
+        self.run_seed = cfg.algorithm.seed if run_seed is None else run_seed
+        self.plant = make_plant(cfg)
+        A, B = controller_model(cfg, self.plant)
+        self.setup = make_setup(cfg, A, B, self.plant.step_fn, self.plant.pos_fn)
+        self.settings = MetricSettings.from_config(cfg.metrics)
+        self.u_ss_gain = float(self.setup.eq1[-1]) if cfg.controller.input_rate else 0.0
+
+    def simulate(self, candidates: Sequence[Candidate], scenarios: Sequence, pert: Perturbation | None = None):
+        arrays = scenario_arrays(
+            self.plant, list(scenarios), [c.id for c in candidates], self.run_seed, self.u_ss_gain, pert
+        )
+        return simulate(
+            self.setup, [c.params for c in candidates], arrays.plant_params, arrays.states,
+            arrays.seeds, arrays.starts, arrays.targets, arrays.durations,
+            self.cfg.scenarios.pre_roll_s, arrays.u0,
+        ), arrays
+
+    def evaluate(
+        self, candidates: Sequence[Candidate], scenarios: Sequence | None = None,
+        pert: Perturbation | None = None,
+    ) -> EvaluationResult:
+        scenarios = list(self.cfg.scenarios.train if scenarios is None else scenarios)
+        t0 = time.perf_counter()
+        n = len(candidates)
+        ok_idx = [i for i, c in enumerate(candidates) if _params_ok(c.params)]
+        metrics = np.zeros((n, 6))
+        statuses = [Status.CANDIDATE_FAULT] * n
+        if ok_idx:
+            batch, arrays = self.simulate([candidates[i] for i in ok_idx], scenarios, pert)
+        for i in range(n):
+            per = np.zeros((len(scenarios), 6))
+            good = i in ok_idx
+            if good:
+                b = ok_idx.index(i)
+                for s, sc in enumerate(scenarios):
+                    ns = int(batch.n_steps[s])
+                    m, fine = step_metrics(
+                        batch.x[b, s, :ns], batch.u[b, s, :ns], batch.dt, sc.start, sc.target, self.settings
+                    )
+                    fine = fine and batch.status[b, s] == STATUS_OK
+                    if not fine:
+                        m = penalty_metrics(ns * batch.dt, sc.target - sc.start, self.settings)
+                        good = False
+                    per[s] = m
+            else:
+                for s, sc in enumerate(scenarios):
+                    per[s] = penalty_metrics(sc.duration_s, sc.target - sc.start, self.settings)
+            metrics[i] = aggregate(per, self.cfg.metrics.aggregation)
+            statuses[i] = Status.COMPLETE if good else Status.CANDIDATE_FAULT
+        F = np.array([objectives(m) for m in metrics]).reshape(n, 3)
+        n_g = len(self.cfg.constraint_names)
+        G = np.array([constraints(m, self.cfg.constraints) for m in metrics]).reshape(n, n_g)
+        for i, st in enumerate(statuses):
+            if st is Status.CANDIDATE_FAULT:
+                G[i] = np.maximum(G[i], PENALTY_VIOLATION) if n_g else G[i]
+        if not np.all(np.isfinite(F)) or not np.all(np.isfinite(G)):  # never NaN out of here
+            F = np.nan_to_num(F, nan=1e9, posinf=1e9, neginf=-1e9)
+            G = np.nan_to_num(G, nan=PENALTY_VIOLATION, posinf=PENALTY_VIOLATION, neginf=-PENALTY_VIOLATION)
+        wall = (time.perf_counter() - t0) / max(n, 1)
+        return EvaluationResult(
+            F=F, G=G, statuses=statuses, trace_refs=[c.id for c in candidates], metrics=metrics,
+            wall_time=np.full(n, wall), worker=[worker_name()] * n,
+        )
+
+
+def _params_ok(params: dict) -> bool:
+    return all(np.isfinite(float(v)) for v in params.values())

@@ -1,0 +1,55 @@
+"""Non-dominated archive front and its hypervolume."""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+def feasible_mask(G: np.ndarray) -> np.ndarray:
+    G = np.asarray(G, float)
+    if G.ndim < 2 or G.shape[1] == 0:
+        return np.ones(G.shape[0] if G.ndim else 0, dtype=bool)
+    return np.all(G <= 0.0, axis=1)
+
+
+def non_dominated(F: np.ndarray) -> np.ndarray:
+    """Indices of the non-dominated rows of F (minimisation); duplicates all kept."""
+    F = np.asarray(F, float)
+    n = F.shape[0]
+    if n == 0:
+        return np.zeros(0, dtype=np.int64)
+    keep = []
+    for i in range(n):
+        dominated = np.any(np.all(F <= F[i], axis=1) & np.any(F < F[i], axis=1))
+        if not dominated:
+            keep.append(i)
+    return np.array(keep, dtype=np.int64)
+
+
+def archive_front(F: np.ndarray, G: np.ndarray) -> np.ndarray:
+    """Indices of the feasible non-dominated set of an archive."""
+    feas = np.flatnonzero(feasible_mask(G))
+    if feas.size == 0:
+        return feas
+    return feas[non_dominated(np.asarray(F)[feas])]
+
+
+def hypervolume(F_front: np.ndarray, ref: np.ndarray) -> float:
+    """Hypervolume (pymoo HV) of points strictly better than ``ref`` in every objective."""
+    from pymoo.indicators.hv import HV
+
+    F = np.asarray(F_front, float).reshape(-1, len(ref))
+    F = F[np.all(F < np.asarray(ref), axis=1)]
+    if F.shape[0] == 0:
+        return 0.0
+    return float(HV(ref_point=np.asarray(ref, float))(F))
+
+
+def knee_point(F_front: np.ndarray, ref: np.ndarray) -> int:
+    """Index of the front member closest to the ideal point after normalising by ideal..ref."""
+    F = np.asarray(F_front, float)
+    if F.shape[0] == 0:
+        return -1
+    ideal = F.min(axis=0)
+    span = np.maximum(np.asarray(ref, float) - ideal, 1e-12)
+    return int(np.argmin(np.linalg.norm((F - ideal) / span, axis=1)))

@@ -1,0 +1,261 @@
+"""The ask/tell NSGA-II driver of ``mptsc tune`` and its run directory.
+
+runs/NAME/
+  config.toml, config.sha256   the resolved config and its hash (a resume must match it)
+  evaluations.sqlite           every evaluation (see :mod:`tuning.store`), WAL mode
+  checkpoint.pkl               the pymoo algorithm after the last finished generation (pickle:
+                               loaded only from the run's own directory)
+  front.csv                    feasible non-dominated set of ALL archived evaluations (each gen)
+  traces/<id>.npz              traces of the front members (arrays only)
+  pareto.png, convergence.png  the front, the archive hypervolume per generation
+  robustness.csv               the final front on validation scenarios and perturbed plants
+
+Resume: the checkpointed algorithm object continues through ask/tell (``setup`` is never called
+again, pymoo issue #558); an asked generation whose evaluations are archived (same id and same
+decision vector) reuses them instead of re-running. Without a checkpoint (killed in generation 0)
+the algorithm is set up afresh with the same seed, which asks the same generation 0.
+"""
+
+from __future__ import annotations
+
+import csv
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from tuning.checkpoint import NAME as CHECKPOINT_NAME
+from tuning.checkpoint import load_checkpoint, save_checkpoint
+from tuning.config import TuneConfig, config_hash, resolved_toml
+from tuning.evaluator import Candidate, InfrastructureError  # noqa: F401 (re-export)
+from tuning.front import archive_front, hypervolume, knee_point
+from tuning.metrics import OBJECTIVE_NAMES
+from tuning.problem import TuningProblem, load_seed_params
+from tuning.store import Store
+
+RUN_FILES = (
+    "config.toml", "config.sha256", "evaluations.sqlite", "evaluations.sqlite-wal",
+    "evaluations.sqlite-shm", CHECKPOINT_NAME, CHECKPOINT_NAME + ".tmp", "front.csv",
+    "pareto.png", "convergence.png", "robustness.csv", "summary.json",
+)
+
+
+class RunDirError(RuntimeError):
+    pass
+
+
+@dataclass
+class RunSummary:
+    name: str
+    out: Path
+    n_evals: int
+    front_size: int
+    hypervolume: float
+    knee: dict | None
+    wall_s: float
+    eval_s: float = 0.0
+    generations: int = 0
+    evals_per_s: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+
+def make_algorithm(cfg: TuneConfig, problem: TuningProblem, seed_X: np.ndarray | None):
+    from pymoo.algorithms.moo.nsga2 import NSGA2
+    from pymoo.operators.crossover.sbx import SBX
+    from pymoo.operators.mutation.pm import PM
+    from pymoo.operators.sampling.rnd import FloatRandomSampling
+
+    a = cfg.algorithm
+    sampling = FloatRandomSampling()
+    if seed_X is not None and len(seed_X):
+        rng = np.random.default_rng(a.seed)
+        n_rand = max(a.pop_size - len(seed_X), 0)
+        rand = problem.xl + rng.random((n_rand, problem.n_var)) * (problem.xu - problem.xl)
+        sampling = np.vstack([seed_X, rand])[: max(a.pop_size, len(seed_X))]
+    mutation = PM(eta=a.mutation_eta) if a.mutation_prob is None else PM(prob=a.mutation_prob, eta=a.mutation_eta)
+    algorithm = NSGA2(
+        pop_size=a.pop_size, sampling=sampling, crossover=SBX(prob=a.crossover_prob, eta=a.crossover_eta),
+        mutation=mutation, eliminate_duplicates=True,
+    )
+    termination = ("n_gen", a.n_gen) if a.n_evals is None else ("n_eval", a.n_evals)
+    algorithm.setup(problem, termination=termination, seed=a.seed, verbose=False)
+    return algorithm
+
+
+def prepare_run_dir(out: Path, cfg: TuneConfig, resume: bool, force: bool) -> None:
+    """Check (and create) the run directory; never overwrite without --resume or --force."""
+    text = resolved_toml(cfg)
+    digest = config_hash(cfg)
+    if out.exists() and any(out.iterdir()):
+        if resume:
+            stored = (out / "config.sha256").read_text().strip() if (out / "config.sha256").exists() else None
+            if stored is not None and stored != digest:
+                raise RunDirError(f"--resume: {out} was started with a different config (hash {stored[:12]})")
+            if stored is None:
+                raise RunDirError(f"--resume: {out} is not a run directory")
+            return
+        if not force:
+            raise RunDirError(f"{out} exists; use --resume to continue it or --force to overwrite it")
+        for name in RUN_FILES:
+            (out / name).unlink(missing_ok=True)
+        shutil.rmtree(out / "traces", ignore_errors=True)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "config.toml").write_text(text, encoding="utf-8")
+    (out / "config.sha256").write_text(digest + "\n", encoding="utf-8")
+
+
+def front_rows(store: Store, problem: TuningProblem):
+    ids, P, F, G, _ = store.all()
+    idx = archive_front(F, G)
+    return [ids[i] for i in idx], P[idx], F[idx], G[idx], (ids, P, F, G)
+
+
+def write_front_csv(path: Path, problem: TuningProblem, ids, P, F, G) -> None:
+    order = np.lexsort((F[:, 2], F[:, 1], F[:, 0])) if len(ids) else []
+    tmp = path.with_suffix(".csv.tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(["id", *problem.names, *OBJECTIVE_NAMES, *[f"g_{n}" for n in problem.constraint_names]])
+        for i in order:
+            w.writerow([ids[i], *[repr(float(v)) for v in P[i]], *[repr(float(v)) for v in F[i]],
+                        *[repr(float(v)) for v in G[i]]])
+    tmp.replace(path)
+
+
+def read_front_csv(path: Path) -> tuple[list[str], dict[str, np.ndarray]]:
+    with open(path, newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    cols = {k: np.array([float(r[k]) for r in rows]) for k in (rows[0].keys() if rows else []) if k != "id"}
+    return [r["id"] for r in rows], cols
+
+
+class Progress:
+    def __init__(self, quiet: bool, total: int | None, name: str) -> None:
+        self.quiet = quiet
+        self.bar = None
+        if not quiet:
+            from rich.progress import BarColumn, Progress as RichProgress, TextColumn, TimeRemainingColumn
+
+            self.bar = RichProgress(
+                TextColumn("[bold]{task.description}"), BarColumn(),
+                TextColumn("gen {task.fields[gen]}"), TextColumn("{task.fields[rate]:.1f} evals/s"),
+                TextColumn("HV {task.fields[hv]:.4g}"), TimeRemainingColumn(), transient=False,
+            )
+            self.bar.start()
+            self.task = self.bar.add_task(name, total=total, gen=0, rate=0.0, hv=0.0)
+
+    def update(self, gen: int, n_done: int, rate: float, hv: float) -> None:
+        if self.bar:
+            self.bar.update(self.task, completed=n_done, gen=gen, rate=rate, hv=hv)
+
+    def close(self) -> None:
+        if self.bar:
+            self.bar.stop()
+
+
+def run_tune(
+    cfg: TuneConfig, out: Path, *, resume: bool = False, force: bool = False, quiet: bool = True,
+    seed_params: str | None = None, evaluator=None, finalize: bool = True,
+) -> RunSummary:
+    """Run (or resume) one tuning job into ``out`` with an evaluator from :mod:`tuning.parallel`
+    (default: serial in-process). Returns the summary of the archive front."""
+    from pymoo.core.evaluator import Evaluator as PymooEvaluator
+    from pymoo.problems.static import StaticProblem
+
+    from tuning.parallel import SerialEvaluator
+
+    out = Path(out)
+    problem = TuningProblem(cfg)
+    seed_X = load_seed_params(seed_params, problem) if seed_params else None
+    prepare_run_dir(out, cfg, resume, force)
+    store = Store(out / "evaluations.sqlite", problem.names, problem.constraint_names)
+    ref = store.get_meta("reference_point")
+    if ref is None:
+        ref = cfg.reference_point()
+        store.set_meta("reference_point", ref)
+        store.set_meta("config_sha256", config_hash(cfg))
+    ref = np.asarray(ref, float)
+    if evaluator is None:
+        evaluator = SerialEvaluator(cfg, config_hash(cfg), cfg.parallel.chunk_size)
+
+    state = load_checkpoint(out) if resume else None
+    if state is None:
+        algorithm = make_algorithm(cfg, problem, seed_X)
+        gen = 0
+    else:
+        algorithm = state["algorithm"]
+        gen = state["next_gen"]
+    a = cfg.algorithm
+    total = a.n_evals if a.n_evals is not None else a.n_gen * a.pop_size
+    progress = Progress(quiet, total, cfg.run.name)
+    t_start = time.perf_counter()
+    eval_total = 0.0
+    n_new = 0
+    hv = 0.0
+    try:
+        while algorithm.has_next():
+            t_gen = time.perf_counter()
+            pop = algorithm.ask()
+            X = pop.get("X")
+            params = problem.decode(X)
+            cands = [Candidate(f"g{gen}-i{i}", params[i]) for i in range(len(params))]
+            archived = store.lookup([c.id for c in cands])
+            F = np.zeros((len(cands), 3))
+            G = np.zeros((len(cands), problem.n_ieq_constr))
+            todo = []
+            for i, c in enumerate(cands):
+                row = archived.get(c.id)
+                if row is not None:
+                    x_old = np.array(__import__("json").loads(row["x"]))
+                    if not np.array_equal(x_old, X[i]):
+                        raise RunDirError(f"{out}: archived {c.id} has a different decision vector")
+                    F[i], G[i] = store.row_fg(row)
+                else:
+                    todo.append(i)
+
+            def on_chunk(part, res, todo=todo, X=X, params=params):
+                rows = [todo[k] for k in part]
+                store.add(gen, rows, X[rows], [params[k] for k in rows], res)
+
+            t_eval = time.perf_counter()
+            if todo:
+                res = evaluator.run([cands[i] for i in todo], "train", None, on_chunk)
+                F[todo] = res.F
+                G[todo] = res.G
+                n_new += len(todo)
+            eval_s = time.perf_counter() - t_eval
+            eval_total += eval_s
+            static = StaticProblem(problem, F=F, G=G) if problem.n_ieq_constr else StaticProblem(problem, F=F)
+            algorithm.evaluator.eval(static, pop)
+            algorithm.tell(infills=pop)
+            save_checkpoint(out, {"algorithm": algorithm, "next_gen": gen + 1})
+            f_ids, f_P, f_F, f_G, _ = front_rows(store, problem)
+            write_front_csv(out / "front.csv", problem, f_ids, f_P, f_F, f_G)
+            hv = hypervolume(f_F, ref)
+            n_done = store.count()
+            store.add_generation(gen, n_done, hv, len(f_ids), time.perf_counter() - t_gen, eval_s)
+            elapsed = time.perf_counter() - t_start
+            progress.update(gen + 1, n_done, n_new / max(eval_total, 1e-9) if n_new else 0.0, hv)
+            gen += 1
+    finally:
+        progress.close()
+    wall = time.perf_counter() - t_start
+    f_ids, f_P, f_F, f_G, _ = front_rows(store, problem)
+    knee = None
+    if len(f_ids):
+        k = knee_point(f_F, ref)
+        knee = {"id": f_ids[k], **{n: float(v) for n, v in zip(problem.names, f_P[k])},
+                **{n: float(v) for n, v in zip(OBJECTIVE_NAMES, f_F[k])}}
+    summary = RunSummary(
+        name=cfg.run.name, out=out, n_evals=store.count(), front_size=len(f_ids),
+        hypervolume=hypervolume(f_F, ref), knee=knee, wall_s=wall, eval_s=eval_total,
+        generations=gen, evals_per_s=n_new / eval_total if eval_total > 0 else 0.0,
+    )
+    store.close()
+    if finalize:
+        from tuning.report import finalize_run
+
+        finalize_run(cfg, out, problem, evaluator, summary)
+    return summary
