@@ -170,19 +170,12 @@ def _solenoid_force(p: np.ndarray, i_e: float, x_pct: float) -> float:
 
 
 @njit(cache=True)
-def _rhs(p: np.ndarray, z: np.ndarray, u: float, safe: bool, dz: np.ndarray) -> None:
-    """Right-hand side dz/dt of the 7-state ODE (writes into ``dz``).
+def _rhs(p, x_pct, v_pct, i, xi, zh, zb, xs, u, safe):
+    """Right-hand side dz/dt of the 7-state ODE as a tuple (scalars only: no allocation).
 
     z = [x1 %, v %/s, i A, xi V, z_h A, z_b m, x_s %]; u in %, held constant.
     """
     stroke = p[P_STROKE]
-    x_pct = z[0]
-    v_pct = z[1]
-    i = z[2]
-    xi = z[3]
-    zh = z[4]
-    zb = z[5]
-    xs = z[6]
     x = x_pct * 0.01 * stroke
     v = v_pct * 0.01 * stroke
 
@@ -250,43 +243,47 @@ def _rhs(p: np.ndarray, z: np.ndarray, u: float, safe: bool, dz: np.ndarray) -> 
             f_stop = -f
 
     acc = (f_mag + f_spring + f_flow + f_fric + f_stop) / p[P_MASS]
-    dz[0] = v_pct
-    dz[1] = acc * 100.0 / stroke
-    dz[2] = di
-    dz[3] = dxi
-    dz[4] = dzh
-    dz[5] = dzb
-    dz[6] = (x_pct - xs) / p[P_TAU_SENSOR]
+    return (v_pct, acc * 100.0 / stroke, di, dxi, dzh, dzb, (x_pct - xs) / p[P_TAU_SENSOR])
 
 
 @njit(cache=True)
 def valve_rhs(params: np.ndarray, z: np.ndarray, u: float, safe: bool) -> np.ndarray:
     """Compiled right-hand side dz/dt, float64 ``(N_ODE,)`` (same as :func:`valve_rhs_numpy`)."""
+    d = _rhs(params, z[0], z[1], z[2], z[3], z[4], z[5], z[6], u, safe)
     dz = np.empty(N_ODE)
-    _rhs(params, z, u, safe, dz)
+    for j in range(N_ODE):
+        dz[j] = d[j]
     return dz
 
 
 @njit(cache=True)
 def _rk4_sample(p: np.ndarray, z: np.ndarray, u: float, safe: bool, n_sub: int, h: float) -> None:
-    k1 = np.empty(N_ODE)
-    k2 = np.empty(N_ODE)
-    k3 = np.empty(N_ODE)
-    k4 = np.empty(N_ODE)
-    tmp = np.empty(N_ODE)
+    """``n_sub`` classic RK4 steps of ``h`` s on z[:N_ODE] in place (the stages live in registers)."""
+    z0, z1, z2, z3, z4, z5, z6 = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
+    hh = 0.5 * h
     for _ in range(n_sub):
-        _rhs(p, z, u, safe, k1)
-        for j in range(N_ODE):
-            tmp[j] = z[j] + 0.5 * h * k1[j]
-        _rhs(p, tmp, u, safe, k2)
-        for j in range(N_ODE):
-            tmp[j] = z[j] + 0.5 * h * k2[j]
-        _rhs(p, tmp, u, safe, k3)
-        for j in range(N_ODE):
-            tmp[j] = z[j] + h * k3[j]
-        _rhs(p, tmp, u, safe, k4)
-        for j in range(N_ODE):
-            z[j] += h / 6.0 * (k1[j] + 2.0 * k2[j] + 2.0 * k3[j] + k4[j])
+        a0, a1, a2, a3, a4, a5, a6 = _rhs(p, z0, z1, z2, z3, z4, z5, z6, u, safe)
+        b0, b1, b2, b3, b4, b5, b6 = _rhs(
+            p, z0 + hh * a0, z1 + hh * a1, z2 + hh * a2, z3 + hh * a3, z4 + hh * a4,
+            z5 + hh * a5, z6 + hh * a6, u, safe,
+        )
+        c0, c1, c2, c3, c4, c5, c6 = _rhs(
+            p, z0 + hh * b0, z1 + hh * b1, z2 + hh * b2, z3 + hh * b3, z4 + hh * b4,
+            z5 + hh * b5, z6 + hh * b6, u, safe,
+        )
+        d0, d1, d2, d3, d4, d5, d6 = _rhs(
+            p, z0 + h * c0, z1 + h * c1, z2 + h * c2, z3 + h * c3, z4 + h * c4,
+            z5 + h * c5, z6 + h * c6, u, safe,
+        )
+        s = h / 6.0
+        z0 += s * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+        z1 += s * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+        z2 += s * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+        z3 += s * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+        z4 += s * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+        z5 += s * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+        z6 += s * (a6 + 2.0 * b6 + 2.0 * c6 + d6)
+    z[0], z[1], z[2], z[3], z[4], z[5], z[6] = z0, z1, z2, z3, z4, z5, z6
 
 
 @njit(cache=True)
