@@ -698,7 +698,7 @@ def read_params_toml(path: str) -> list[dict[str, object]]:
 # ---------------------------------------------------------------------------- the whole study
 
 #: GA budgets (population, generations) of ``mptsc paper``: unconstrained and constrained.
-BUDGET = {"unconstrained": (64, 250), "constrained": (64, 120)}
+BUDGET = {"unconstrained": (96, 300), "constrained": (64, 120)}
 #: Number of inputs of the constrained scenario (as in Fig. 3).
 CONSTRAINED_INPUTS = 71
 
