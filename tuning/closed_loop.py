@@ -67,6 +67,11 @@ def linear_position(params, state):  # pragma: no cover - compiled
     return state[0]
 
 
+@njit(cache=True)
+def linear_aux(params, state):  # pragma: no cover - compiled
+    return 0.0
+
+
 def linear_params(A: np.ndarray, B: np.ndarray, dt: float, noise_std: float) -> np.ndarray:
     from mptsc.discretize import zoh
 
@@ -75,26 +80,89 @@ def linear_params(A: np.ndarray, B: np.ndarray, dt: float, noise_std: float) -> 
     return np.concatenate([[float(p), float(noise_std)], Phi.reshape(-1), Gamma])
 
 
+# ------------------------------------------------------------------------------ small expm
+
+
+@njit(cache=True)
+def _matmul(a, b):  # pragma: no cover - compiled
+    n = a.shape[0]
+    out = np.zeros((n, n))
+    for i in range(n):
+        for k in range(n):
+            aik = a[i, k]
+            if aik != 0.0:
+                for j in range(n):
+                    out[i, j] += aik * b[k, j]
+    return out
+
+
+@njit(cache=True)
+def expm_small(m):  # pragma: no cover - compiled
+    """expm of a small dense matrix: scaling and squaring with a degree-20 Taylor series
+    (plain loops, no BLAS: scipy's expm is dominated by BLAS thread start-up on busy cores)."""
+    n = m.shape[0]
+    norm = 0.0
+    for i in range(n):
+        row = 0.0
+        for j in range(n):
+            row += abs(m[i, j])
+        norm = max(norm, row)
+    s = 0
+    if norm > 0.25:
+        s = int(math.ceil(math.log2(norm / 0.25)))
+    scaled = m / (2.0 ** s)
+    result = np.eye(n)
+    term = np.eye(n)
+    for k in range(1, 21):
+        term = _matmul(term, scaled) / k
+        result += term
+    for _ in range(s):
+        result = _matmul(result, result)
+    return result
+
+
+def prediction_tables(A: np.ndarray, b: np.ndarray, t_p: float, n_points: int, mode: str):
+    """(Φ (n_p, p, p), Γ (n_p, p)) as :func:`mptsc.prediction.prediction_matrices`, with the
+    BLAS-free :func:`expm_small` for the exact mode."""
+    if mode != "exact":
+        return prediction_matrices(A, b, t_p, n_points, mode)
+    p = A.shape[0]
+    aug = np.zeros((p + 1, p + 1))
+    aug[:p, :p] = A
+    aug[:p, p] = b
+    phi = np.empty((n_points, p, p))
+    gamma = np.empty((n_points, p))
+    for l in range(n_points):
+        e = expm_small(aug * (t_p * (l + 1) / n_points))
+        phi[l] = e[:p, :p]
+        gamma[l] = e[:p, p]
+    return phi, gamma
+
+
 # ------------------------------------------------------------------------------ the loop
 
 
 @njit(cache=True)
 def _run_one(
-    step_fn, pos_fn, plant_params, state,
+    step_fn, pos_fn, aux_fn, plant_params, state,
     tables, work, use_pid, pid_gains, pid_state,
     obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1,
-    u_min, u_max, u0, dt, start, target, n_pre, n_steps,
-    y_out, x_out, u_out, xhat_out,
+    u_min, u_max, u0, dt, start, target, n_pre, n_steps, x_op, u_op,
+    y_out, x_out, u_out, xhat_out, aux_out,
 ):  # pragma: no cover - compiled
-    p = obs_Phi.shape[0]
-    pc = eq1.shape[0]
+    po = obs_Phi.shape[0]  # observer states (model states, + input disturbance if any)
+    pc = eq1.shape[0]  # controller states
+    pm = pc - 1 if input_rate else pc  # model states
     z = np.zeros(pc)
     x_f = np.zeros(pc)
-    xhat = np.zeros(p)
-    new = np.zeros(p)
-    for i in range(p):
-        xhat[i] = start * eq1[i]
+    xhat = np.zeros(po)
+    new = np.zeros(po)
+    for i in range(pm):
+        xhat[i] = (start - x_op) * eq1[i]
     u = u0
+    if po > pm and input_rate:
+        # input disturbance that explains the start input: model equilibrium vs what holds it
+        xhat[pm] = (start - x_op) * eq1[pm] - (u0 - u_op)
     y = pos_fn(plant_params, state)
     for k in range(n_pre + n_steps):
         ref = start if k < n_pre else target
@@ -102,11 +170,13 @@ def _run_one(
             u = pid_step(pid_gains, pid_state, ref, y, dt, u_min, u_max)
         else:
             for i in range(pc):
-                x_f[i] = ref * eq1[i]
-            for i in range(p):
+                x_f[i] = (ref - x_op) * eq1[i]
+            for i in range(pm):
                 z[i] = xhat[i] if observer_on else state[i]
             if input_rate:
-                z[p] = u
+                z[pm] = u - u_op
+                if po > pm:
+                    z[pm] += xhat[pm]
             idx = select_index(tables, z, x_f, work)
             v = tables.inputs[idx]
             if input_rate:
@@ -118,15 +188,16 @@ def _run_one(
             y_out[j] = y
             x_out[j] = pos_fn(plant_params, state)
             u_out[j] = u
-            for i in range(p):
+            aux_out[j] = aux_fn(plant_params, state)
+            for i in range(po):
                 xhat_out[j, i] = xhat[i]
-        innovation = y - xhat[0]
-        for i in range(p):
-            s = obs_Gamma[i] * u + obs_L[i] * innovation
-            for m in range(p):
+        innovation = (y - x_op) - xhat[0]
+        for i in range(po):
+            s = obs_Gamma[i] * (u - u_op) + obs_L[i] * innovation
+            for m in range(po):
                 s += obs_Phi[i, m] * xhat[m]
             new[i] = s
-        for i in range(p):
+        for i in range(po):
             xhat[i] = new[i]
         y = step_fn(plant_params, state, u)
         if not (abs(y) < DIVERGED) or not math.isfinite(xhat[0]) or not (abs(xhat[0]) < 1e12):
@@ -135,23 +206,25 @@ def _run_one(
                     y_out[jj] = np.nan
                     x_out[jj] = np.nan
                     u_out[jj] = np.nan
+                    aux_out[jj] = np.nan
             else:
                 for jj in range(n_steps):
                     y_out[jj] = np.nan
                     x_out[jj] = np.nan
                     u_out[jj] = np.nan
+                    aux_out[jj] = np.nan
             return STATUS_DIVERGED
     return STATUS_OK
 
 
 @njit(cache=True)
 def run_batch(
-    step_fn, pos_fn, plant_params, states, seeds,
+    step_fn, pos_fn, aux_fn, plant_params, states, seeds,
     phi, gamma, factor, gamma_f, inputs, weights, r, zeta, x_min, x_max, bounded, reach,
     use_pid, pid_gains,
     obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1,
-    u_min, u_max, u0, dt, starts, targets, n_pre, n_steps,
-    y_out, x_out, u_out, xhat_out, status_out,
+    u_min, u_max, u0, dt, starts, targets, n_pre, n_steps, x_op, u_op,
+    y_out, x_out, u_out, xhat_out, aux_out, status_out,
 ):  # pragma: no cover - compiled
     """All candidates c x scenarios s: plant_params (S, P), states (C, S, n), seeds (C, S),
     tables stacked over C, pid_gains (C, 5), u0 (S,), starts/targets (S,), n_steps (S,)
@@ -167,12 +240,13 @@ def run_batch(
         for s in range(n_s):
             np.random.seed(seeds[c, s])
             pstate = np.zeros(PID_STATES)
+            pstate[0] = u0[s]  # bumpless: the integrator holds the start input
             status_out[c, s] = _run_one(
-                step_fn, pos_fn, plant_params[s], states[c, s],
+                step_fn, pos_fn, aux_fn, plant_params[s], states[c, s],
                 tables, work, use_pid, pid_gains[c], pstate,
                 obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1,
-                u_min, u_max, u0[s], dt, starts[s], targets[s], n_pre, n_steps[s],
-                y_out[c, s], x_out[c, s], u_out[c, s], xhat_out[c, s],
+                u_min, u_max, u0[s], dt, starts[s], targets[s], n_pre, n_steps[s], x_op, u_op,
+                y_out[c, s], x_out[c, s], u_out[c, s], xhat_out[c, s], aux_out[c, s],
             )
 
 
@@ -193,6 +267,9 @@ class LoopSetup:
 
     step_fn: object
     pos_fn: object
+    aux_fn: object
+    x_op: float
+    u_op: float
     model_A: np.ndarray  # controller model (p, p)
     model_B: np.ndarray
     dt: float
@@ -217,7 +294,7 @@ class LoopSetup:
     obs_L: np.ndarray
 
 
-def make_setup(cfg, model_A, model_B, step_fn, pos_fn) -> LoopSetup:
+def make_setup(cfg, model_A, model_B, step_fn, pos_fn, aux_fn, x_op=0.0, u_op=0.0) -> LoopSetup:
     """Build the fixed part of the loop from a :class:`tuning.config.TuneConfig`."""
     from mptsc.input_rate import input_rate_form
     from mptsc.inputs import equidistant_inputs
@@ -245,9 +322,17 @@ def make_setup(cfg, model_A, model_B, step_fn, pos_fn) -> LoopSetup:
     given = np.asarray(c.q_diag, float)[:pc]
     q[: given.size] = given
     active = np.array(sorted({0, 1} | {i for i in range(pc) if q[i] > 0}), dtype=np.int64)
-    obs = LuenbergerObserver(A, B, dt, default_observer_poles(A, dt, cfg.observer.speed))
+    if cfg.observer.disturbance:
+        # input-disturbance observer (offset-free): x' = A x + B (u + d), d' = 0
+        A_o = np.zeros((p + 1, p + 1))
+        A_o[:p, :p] = A
+        A_o[:p, p] = B
+        B_o = np.append(B, 0.0)
+    else:
+        A_o, B_o = A, B
+    obs = LuenbergerObserver(A_o, B_o, dt, default_observer_poles(A_o, dt, cfg.observer.speed))
     return LoopSetup(
-        step_fn=step_fn, pos_fn=pos_fn, model_A=A, model_B=B, dt=dt, kind=c.kind,
+        step_fn=step_fn, pos_fn=pos_fn, aux_fn=aux_fn, x_op=float(x_op), u_op=float(u_op), model_A=A, model_B=B, dt=dt, kind=c.kind,
         input_rate=c.input_rate, observer_on=cfg.observer.enabled, inputs=inputs,
         ctrl_A=ctrl_A, ctrl_B=ctrl_B, x_min=np.asarray(x_min, float), x_max=np.asarray(x_max, float),
         eq1=np.ascontiguousarray(eq1), q_diag=q, active=active, r=c.r, n_points=c.n_points,
@@ -276,7 +361,7 @@ def stack_tables(setup: LoopSetup, params: list[dict]) -> dict:
         if setup.kind != "mptsc":
             phi[i] = np.eye(pc)
             continue
-        ph, ga = prediction_matrices(setup.ctrl_A, setup.ctrl_B, float(prm["t_p"]), n_p, setup.prediction)
+        ph, ga = prediction_tables(setup.ctrl_A, setup.ctrl_B, float(prm["t_p"]), n_p, setup.prediction)
         q = setup.q_diag.copy()
         q[0] = prm["q11"]
         q[1] = prm["q22"]
@@ -299,6 +384,7 @@ class BatchResult:
     x: np.ndarray  # (C, S, N) true x1
     u: np.ndarray  # (C, S, N)
     xhat: np.ndarray  # (C, S, N, p)
+    aux: np.ndarray  # (C, S, N) plant extra signal (valve: coil current in A)
     status: np.ndarray  # (C, S) STATUS_*
     n_steps: np.ndarray  # (S,)
     dt: float
@@ -333,9 +419,10 @@ def simulate(
     x = np.full((n_c, n_s, n_max), np.nan)
     u = np.full((n_c, n_s, n_max), np.nan)
     xhat = np.full((n_c, n_s, n_max, p), np.nan)
+    aux = np.full((n_c, n_s, n_max), np.nan)
     status = np.zeros((n_c, n_s), dtype=np.int64)
     run_batch(
-        setup.step_fn, setup.pos_fn, np.ascontiguousarray(plant_params, dtype=np.float64),
+        setup.step_fn, setup.pos_fn, setup.aux_fn, np.ascontiguousarray(plant_params, dtype=np.float64),
         np.ascontiguousarray(states, dtype=np.float64), np.ascontiguousarray(seeds, dtype=np.int64),
         tables["phi"], tables["gamma"], tables["factor"], tables["gamma_f"], setup.inputs,
         tables["weights"], float(setup.r), tables["zeta"], setup.x_min, setup.x_max,
@@ -343,7 +430,7 @@ def simulate(
         setup.kind == "pid", pid_gains,
         setup.obs_Phi, setup.obs_Gamma, setup.obs_L, bool(setup.observer_on), bool(setup.input_rate),
         setup.eq1, float(setup.u_min), float(setup.u_max), np.asarray(u0, float), dt,
-        np.asarray(starts, float), np.asarray(targets, float), n_pre, n_steps,
-        y, x, u, xhat, status,
+        np.asarray(starts, float), np.asarray(targets, float), n_pre, n_steps, setup.x_op, setup.u_op,
+        y, x, u, xhat, aux, status,
     )
-    return BatchResult(y=y, x=x, u=u, xhat=xhat, status=status, n_steps=n_steps, dt=dt)
+    return BatchResult(y=y, x=x, u=u, xhat=xhat, aux=aux, status=status, n_steps=n_steps, dt=dt)

@@ -96,6 +96,10 @@ class ObserverConfig(_Strict):
     enabled: bool = True
     #: discrete poles exp(speed * s_i * dt) from the model poles s_i
     speed: float = Field(default=3.0, gt=0.0)
+    #: also estimate a constant input disturbance d (x' = A x + B (u + d)) and feed the
+    #: controller the effective input u + d: offset-free against model mismatch (an addition
+    #: to the paper's plain Luenberger observer; input-rate form only)
+    disturbance: bool = False
 
 
 class DecisionVariable(_Strict):
@@ -236,6 +240,8 @@ class TuneConfig(_Strict):
                 raise ValueError("decision.lambda.lower: must be > 0")
             if len(self.controller.q_diag) < 2:
                 raise ValueError("controller.q_diag: needs at least 2 entries")
+        if self.observer.disturbance and not self.controller.input_rate:
+            raise ValueError("observer.disturbance: needs controller.input_rate = true")
         if not self.observer.enabled and self.plant.kind == "valve":
             raise ValueError("observer.enabled: the valve needs the observer (only x1 is measured)")
         return self

@@ -109,6 +109,8 @@ def start_ray(workers: int, address: str = "", quiet: bool = True) -> bool:
     path = os.environ.get("PYTHONPATH", "")
     if repo not in path.split(os.pathsep):
         os.environ["PYTHONPATH"] = repo + (os.pathsep + path if path else "")
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")  # workers: one BLAS thread each (tiny matrices)
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     logging.getLogger("ray").setLevel(logging.ERROR)

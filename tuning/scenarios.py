@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tuning.closed_loop import linear_params, linear_position, linear_step
+from tuning.closed_loop import linear_aux, linear_params, linear_position, linear_step
 
 
 def noise_seed(run_seed: int, candidate_id: str, scenario_index: int, scenario_seed: int) -> int:
@@ -47,6 +47,7 @@ class Plant:
     kind: str
     step_fn: object
     pos_fn: object
+    aux_fn: object
     dt: float
     A: np.ndarray | None = None  # linear plant
     B: np.ndarray | None = None
@@ -67,6 +68,14 @@ class Plant:
 
         return valve_scenario_params(self, scenario, pert)
 
+    def start_input(self, state, x1: float, u_ss_gain: float) -> float:
+        """The input that holds the plant at rest at the start (bumpless start)."""
+        if self.kind == "linear" or state is None:
+            return u_ss_gain * x1
+        from plant_models.valve_params import S_UDEL
+
+        return float(state[S_UDEL])
+
     def initial_state(self, params: np.ndarray, x1: float, seed: int) -> np.ndarray:
         if self.kind == "linear":
             p = self.A.shape[0]
@@ -84,20 +93,24 @@ def make_plant(cfg) -> Plant:
 
         pl = cfg.plant
         A, B = benchmark_plant(b0=pl.b0, a2=pl.a2, a1=pl.a1, a0=pl.a0)
-        return Plant("linear", linear_step, linear_position, pl.sample_time_s, A, B, pl.measurement_noise_std)
+        return Plant("linear", linear_step, linear_position, linear_aux, pl.sample_time_s, A, B, pl.measurement_noise_std)
     from tuning.valve_plant import make_valve_plant
 
     return make_valve_plant(cfg)
 
 
-def controller_model(cfg, plant: Plant) -> tuple[np.ndarray, np.ndarray]:
-    """The controller's linear model (A, B): the linear plant itself or the identified file."""
+def controller_model(cfg, plant: Plant) -> tuple[np.ndarray, np.ndarray, float, float]:
+    """The controller's linear model (A, B, x_op, u_op): the linear plant itself, or the
+    identified file (companion form, state [x1, x1', x1''], deviation form around the operating
+    point x_op, u_op)."""
     if cfg.model.source == "plant":
-        return plant.A, plant.B
+        return plant.A, plant.B, 0.0, 0.0
     from tuning.identification import load_linear_model
 
-    A, B = load_linear_model(cfg.model.source)
-    return np.asarray(A, float), np.asarray(B, float).reshape(-1)
+    model = load_linear_model(cfg.model.source)
+    A, B = model.continuous_state_space()
+    return (np.asarray(A, float), np.asarray(B, float).reshape(-1),
+            float(model.operating_point_percent), float(model.u_operating_point_percent))
 
 
 @dataclass
@@ -139,5 +152,6 @@ def scenario_arrays(
         starts=np.array([s.start for s in scenarios], float),
         targets=np.array([s.target for s in scenarios], float),
         durations=np.array([s.duration_s for s in scenarios], float),
-        u0=np.array([u_ss_gain * s.start for s in scenarios], float),
+        u0=np.array([plant.start_input(states[0, i] if len(candidate_ids) else None, s.start, u_ss_gain)
+                     for i, s in enumerate(scenarios)], float),
     )

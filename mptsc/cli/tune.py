@@ -1,0 +1,136 @@
+"""``mptsc tune CONFIG... [--sweep KEY=V1,V2,...]``: NSGA-II tuning of the controller parameters.
+
+Every config (or every value of the swept key) runs into its own run directory, all on the same
+ray instance (local by default, started and stopped quietly; ``--ray-address`` joins a cluster);
+a summary table (front size, hypervolume, knee point, wall time) ends the batch.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from pathlib import Path
+
+DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "valve_sim.toml"
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("tune", help="tune controller parameters with NSGA-II (simulation)",
+                              description=__doc__)
+    p.add_argument("configs", nargs="*", metavar="CONFIG",
+                   help=f"tuning config(s) (default: {DEFAULT_CONFIG.relative_to(DEFAULT_CONFIG.parents[1])})")
+    p.add_argument("--out", help="run directory (one config) or parent of the run directories (batch); default runs/NAME")
+    p.add_argument("--resume", action="store_true", help="continue an interrupted run in its directory")
+    p.add_argument("--force", action="store_true", help="overwrite an existing run directory")
+    p.add_argument("--workers", type=int, help="parallel workers (local ray CPUs); default from the config")
+    p.add_argument("--chunk-size", type=int, help="candidates per compiled call / ray task")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--ray-address", help="join an existing ray cluster instead of starting a local one")
+    p.add_argument("--serial", action="store_true", help="evaluate in-process, without ray")
+    p.add_argument("--seed-params", metavar="FILE", help="TOML with a [params] table put into the first population")
+    p.add_argument("--sweep", metavar="KEY=V1,V2,...", help="run one job per value of a dotted config key")
+    p.set_defaults(func=run)
+
+
+def plan_jobs(args) -> list[tuple[object, Path]]:
+    """(validated config, run directory) of every job; fails before anything is written."""
+    from tuning.config import ConfigError, load_config, parse_value
+
+    paths = [Path(c) for c in args.configs] or [DEFAULT_CONFIG]
+    jobs = []
+    sweep = []
+    if args.sweep:
+        if "=" not in args.sweep:
+            raise ConfigError("--sweep: expected KEY=V1,V2,...")
+        key, values = args.sweep.split("=", 1)
+        sweep = [(key, parse_value(v.strip())) for v in values.split(",") if v.strip()]
+        if not sweep:
+            raise ConfigError("--sweep: no values")
+    for path in paths:
+        variants = [(None, None)] if not sweep else sweep
+        for key, value in variants:
+            overrides = {} if key is None else {key: value}
+            if args.workers is not None:
+                overrides["parallel.workers"] = args.workers
+            if args.chunk_size is not None:
+                overrides["parallel.chunk_size"] = args.chunk_size
+            if args.ray_address:
+                overrides["parallel.ray_address"] = args.ray_address
+            if key is not None:
+                name = load_config(path).run.name + f"-{key.split('.')[-1]}={value}"
+                overrides["run.name"] = name
+            cfg = load_config(path, overrides)
+            jobs.append(cfg)
+    single = len(jobs) == 1
+    out = []
+    names = set()
+    for cfg in jobs:
+        if cfg.run.name in names:
+            raise ConfigError(f"run.name: two jobs of the batch are both named {cfg.run.name!r}")
+        names.add(cfg.run.name)
+        if args.out:
+            d = Path(args.out) if single else Path(args.out) / cfg.run.name
+        else:
+            d = Path("runs") / cfg.run.name
+        out.append((cfg, d))
+    for cfg, d in out:  # existing directories: refuse before starting anything
+        if d.exists() and any(d.iterdir()) and not (args.resume or args.force):
+            raise ConfigError(f"{d} exists; use --resume to continue it or --force to overwrite it")
+    return out
+
+
+def print_summary(summaries) -> None:
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title="tuning summary")
+    for col in ("run", "evals", "front", "hypervolume", "knee point", "wall s", "evals/s", "dir"):
+        table.add_column(col)
+    for s in summaries:
+        knee = "-"
+        if s.knee:
+            knee = (f"{s.knee['id']}: rise {s.knee['rise_time_s'] * 1e3:.3g} ms, settle "
+                    f"{s.knee['settling_time_s'] * 1e3:.3g} ms, OS {s.knee['overshoot_pct']:.2f} %")
+        table.add_row(s.name, str(s.n_evals), str(s.front_size), f"{s.hypervolume:.6g}", knee,
+                      f"{s.wall_s:.1f}", f"{s.evals_per_s:.1f}", str(s.out))
+    Console(width=160).print(table)
+
+
+def run(args) -> int:
+    import os
+
+    for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
+        os.environ.setdefault(var, "1")  # before numpy loads: tiny matrices, shared cores
+    from tuning.config import config_hash
+    from tuning.evaluator import InfrastructureError
+    from tuning.parallel import RayEvaluator, SerialEvaluator, start_ray, stop_ray
+    from tuning.tune import run_tune
+
+    jobs = plan_jobs(args)
+    serial = args.serial or all(cfg.parallel.backend == "serial" for cfg, _ in jobs)
+    started = False
+    summaries = []
+    try:
+        if not serial:
+            first = jobs[0][0].parallel
+            started = start_ray(first.workers, first.ray_address, quiet=True)
+        for cfg, out in jobs:
+            key = config_hash(cfg)
+            if serial:
+                ev = SerialEvaluator(cfg, key, cfg.parallel.chunk_size)
+            else:
+                ev = RayEvaluator(cfg, key, cfg.parallel.chunk_size, cfg.parallel.max_retries)
+            try:
+                summaries.append(
+                    run_tune(cfg, out, resume=args.resume, force=args.force, quiet=args.quiet,
+                             seed_params=args.seed_params, evaluator=ev)
+                )
+            except InfrastructureError as exc:
+                print(f"error: {exc}\nthe run stopped; continue it with: mptsc tune ... --resume "
+                      f"(run directory {out})", file=sys.stderr)
+                return 3
+    finally:
+        if started:
+            stop_ray()
+    print_summary(summaries)
+    return 0
