@@ -255,7 +255,7 @@ def run_tune(
     )
     store.close()
     if finalize:
-        from tuning.report import finalize_run
+        from tuning.run_outputs import finalize_run
 
         finalize_run(cfg, out, problem, evaluator, summary)
     return summary
