@@ -22,10 +22,15 @@ not depend on how candidates are grouped into calls.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
+from numba.core.errors import NumbaExperimentalFeatureWarning
+
+# plants are passed into the loop as compiled functions (numba's first-class function types)
+warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
 
 from mptsc.kernel import ControllerTables, Workspace, select_index
 from mptsc.prediction import prediction_matrices

@@ -46,6 +46,19 @@ class RunDirError(RuntimeError):
     pass
 
 
+def _test_hold(point: str, gen: int) -> None:
+    """Test hook: with MPTSC_TEST_HOLD="chunk:G" or "gen:G" and MPTSC_TEST_HOLD_FILE, stop at
+    that point of generation G (after a chunk commit / after the checkpoint), write the file
+    and sleep, so a test can SIGKILL the process exactly there."""
+    import os
+
+    want = os.environ.get("MPTSC_TEST_HOLD")
+    path = os.environ.get("MPTSC_TEST_HOLD_FILE")
+    if want and path and want == f"{point}:{gen}":
+        Path(path).write_text(f"{point}:{gen}")
+        time.sleep(120)
+
+
 @dataclass
 class RunSummary:
     name: str
@@ -218,6 +231,7 @@ def run_tune(
             def on_chunk(part, res, todo=todo, X=X, params=params):
                 rows = [todo[k] for k in part]
                 store.add(gen, rows, X[rows], [params[k] for k in rows], res)
+                _test_hold("chunk", gen)
 
             t_eval = time.perf_counter()
             if todo:
@@ -231,6 +245,7 @@ def run_tune(
             algorithm.evaluator.eval(static, pop)
             algorithm.tell(infills=pop)
             save_checkpoint(out, {"algorithm": algorithm, "next_gen": gen + 1})
+            _test_hold("gen", gen)
             f_ids, f_P, f_F, f_G, _ = front_rows(store, problem)
             write_front_csv(out / "front.csv", problem, f_ids, f_P, f_F, f_G)
             hv = hypervolume(f_F, ref)
