@@ -1,11 +1,10 @@
 """Compiled closed loops: observer + controller (MPTSC in input-rate form, or the PID baseline)
 + plant, batched over candidates and scenarios in ONE compiled call.
 
-A plant is a pair of compiled functions passed into the loop (numba specialises the loop per
-plant): ``step(params, state, u) -> y`` advances one control sample in place and returns the
-measured x1 after it; ``position(params, state) -> x1`` is the true position (used for metrics).
-:data:`LINEAR_PLANT` (exact ZOH of a linear model, optional Gaussian sensor noise) is here; the
-valve's pair lives in :mod:`tuning.valve_plant` (wrapping ``plant_models.valve``).
+The plant is chosen by an integer (:data:`PLANT_LINEAR`: exact ZOH of a linear model with
+optional Gaussian sensor noise; :data:`PLANT_VALVE`: ``plant_models.valve.valve_step``, one call =
+one 10 kHz sample with its RK4 substeps); the true position is recorded for the metrics, the
+measured one feeds the observer.
 
 Per sample k (dt = one control sample; at 10 kHz observer, controller and the valve substeps
 all run here)::
@@ -22,15 +21,12 @@ not depend on how candidates are grouped into calls.
 from __future__ import annotations
 
 import math
-import warnings
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
-from numba.core.errors import NumbaExperimentalFeatureWarning
 
-# plants are passed into the loop as compiled functions (numba's first-class function types)
-warnings.filterwarnings("ignore", category=NumbaExperimentalFeatureWarning)
+from plant_models.valve import valve_coil_current, valve_position, valve_step
 
 from mptsc.kernel import ControllerTables, Workspace, select_index
 from mptsc.prediction import prediction_matrices
@@ -67,22 +63,37 @@ def linear_step(params, state, u):  # pragma: no cover - compiled
     return tmp0
 
 
-@njit(cache=True)
-def linear_position(params, state):  # pragma: no cover - compiled
-    return state[0]
-
-
-@njit(cache=True)
-def linear_aux(params, state):  # pragma: no cover - compiled
-    return 0.0
-
-
 def linear_params(A: np.ndarray, B: np.ndarray, dt: float, noise_std: float) -> np.ndarray:
     from mptsc.discretize import zoh
 
     Phi, Gamma = zoh(np.asarray(A, float), np.asarray(B, float).reshape(-1), dt)
     p = Phi.shape[0]
     return np.concatenate([[float(p), float(noise_std)], Phi.reshape(-1), Gamma])
+
+
+PLANT_LINEAR = 0
+PLANT_VALVE = 1
+
+
+@njit(cache=True)
+def plant_step(kind, params, state, u):  # pragma: no cover - compiled
+    if kind == PLANT_VALVE:
+        return valve_step(params, state, u)
+    return linear_step(params, state, u)
+
+
+@njit(cache=True)
+def plant_position(kind, params, state):  # pragma: no cover - compiled
+    if kind == PLANT_VALVE:
+        return valve_position(state)
+    return state[0]
+
+
+@njit(cache=True)
+def plant_aux(kind, params, state):  # pragma: no cover - compiled
+    if kind == PLANT_VALVE:
+        return valve_coil_current(state)
+    return 0.0
 
 
 # ------------------------------------------------------------------------------ small expm
@@ -149,7 +160,7 @@ def prediction_tables(A: np.ndarray, b: np.ndarray, t_p: float, n_points: int, m
 
 @njit(cache=True)
 def _run_one(
-    step_fn, pos_fn, aux_fn, plant_params, state,
+    plant_kind, plant_params, state,
     tables, work, use_pid, pid_gains, pid_state,
     obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1,
     u_min, u_max, u0, dt, start, target, n_pre, n_steps, x_op, u_op,
@@ -168,7 +179,7 @@ def _run_one(
     if po > pm and input_rate:
         # input disturbance that explains the start input: model equilibrium vs what holds it
         xhat[pm] = (start - x_op) * eq1[pm] - (u0 - u_op)
-    y = pos_fn(plant_params, state)
+    y = plant_position(plant_kind, plant_params, state)
     for k in range(n_pre + n_steps):
         ref = start if k < n_pre else target
         if use_pid:
@@ -191,9 +202,9 @@ def _run_one(
         j = k - n_pre
         if j >= 0:
             y_out[j] = y
-            x_out[j] = pos_fn(plant_params, state)
+            x_out[j] = plant_position(plant_kind, plant_params, state)
             u_out[j] = u
-            aux_out[j] = aux_fn(plant_params, state)
+            aux_out[j] = plant_aux(plant_kind, plant_params, state)
             for i in range(po):
                 xhat_out[j, i] = xhat[i]
         innovation = (y - x_op) - xhat[0]
@@ -204,7 +215,7 @@ def _run_one(
             new[i] = s
         for i in range(po):
             xhat[i] = new[i]
-        y = step_fn(plant_params, state, u)
+        y = plant_step(plant_kind, plant_params, state, u)
         if not (abs(y) < DIVERGED) or not math.isfinite(xhat[0]) or not (abs(xhat[0]) < 1e12):
             if j >= 0:
                 for jj in range(j + 1, n_steps):
@@ -224,7 +235,7 @@ def _run_one(
 
 @njit(cache=True)
 def run_batch(
-    step_fn, pos_fn, aux_fn, plant_params, states, seeds,
+    plant_kind, plant_params, states, seeds,
     phi, gamma, factor, gamma_f, inputs, weights, r, zeta, x_min, x_max, bounded, reach,
     use_pid, pid_gains,
     obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1,
@@ -247,7 +258,7 @@ def run_batch(
             pstate = np.zeros(PID_STATES)
             pstate[0] = u0[s]  # bumpless: the integrator holds the start input
             status_out[c, s] = _run_one(
-                step_fn, pos_fn, aux_fn, plant_params[s], states[c, s],
+                plant_kind, plant_params[s], states[c, s],
                 tables, work, use_pid, pid_gains[c], pstate,
                 obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1,
                 u_min, u_max, u0[s], dt, starts[s], targets[s], n_pre, n_steps[s], x_op, u_op,
@@ -270,9 +281,7 @@ def make_workspace_nb(tables):  # pragma: no cover - compiled
 class LoopSetup:
     """Everything fixed for a job: plant functions, model, observer, input set, bounds."""
 
-    step_fn: object
-    pos_fn: object
-    aux_fn: object
+    plant_kind: int  # PLANT_LINEAR | PLANT_VALVE
     x_op: float
     u_op: float
     model_A: np.ndarray  # controller model (p, p)
@@ -299,7 +308,7 @@ class LoopSetup:
     obs_L: np.ndarray
 
 
-def make_setup(cfg, model_A, model_B, step_fn, pos_fn, aux_fn, x_op=0.0, u_op=0.0) -> LoopSetup:
+def make_setup(cfg, model_A, model_B, plant_kind, x_op=0.0, u_op=0.0) -> LoopSetup:
     """Build the fixed part of the loop from a :class:`tuning.config.TuneConfig`."""
     from mptsc.input_rate import input_rate_form
     from mptsc.inputs import equidistant_inputs
@@ -337,7 +346,7 @@ def make_setup(cfg, model_A, model_B, step_fn, pos_fn, aux_fn, x_op=0.0, u_op=0.
         A_o, B_o = A, B
     obs = LuenbergerObserver(A_o, B_o, dt, default_observer_poles(A_o, dt, cfg.observer.speed))
     return LoopSetup(
-        step_fn=step_fn, pos_fn=pos_fn, aux_fn=aux_fn, x_op=float(x_op), u_op=float(u_op), model_A=A, model_B=B, dt=dt, kind=c.kind,
+        plant_kind=int(plant_kind), x_op=float(x_op), u_op=float(u_op), model_A=A, model_B=B, dt=dt, kind=c.kind,
         input_rate=c.input_rate, observer_on=cfg.observer.enabled, inputs=inputs,
         ctrl_A=ctrl_A, ctrl_B=ctrl_B, x_min=np.asarray(x_min, float), x_max=np.asarray(x_max, float),
         eq1=np.ascontiguousarray(eq1), q_diag=q, active=active, r=c.r, n_points=c.n_points,
@@ -427,7 +436,7 @@ def simulate(
     aux = np.full((n_c, n_s, n_max), np.nan)
     status = np.zeros((n_c, n_s), dtype=np.int64)
     run_batch(
-        setup.step_fn, setup.pos_fn, setup.aux_fn, np.ascontiguousarray(plant_params, dtype=np.float64),
+        setup.plant_kind, np.ascontiguousarray(plant_params, dtype=np.float64),
         np.ascontiguousarray(states, dtype=np.float64), np.ascontiguousarray(seeds, dtype=np.int64),
         tables["phi"], tables["gamma"], tables["factor"], tables["gamma_f"], setup.inputs,
         tables["weights"], float(setup.r), tables["zeta"], setup.x_min, setup.x_max,

@@ -409,4 +409,8 @@ def resolved_toml(cfg: TuneConfig) -> str:
 
 
 def config_hash(cfg: TuneConfig) -> str:
-    return hashlib.sha256(resolved_toml(cfg).encode()).hexdigest()
+    """Hash of everything that decides the results: the resolved config without ``[parallel]``
+    (workers, chunk size, ray address and backend do not change a run's results)."""
+    data = cfg.model_dump(mode="python")
+    data.pop("parallel")
+    return hashlib.sha256(to_toml(data).encode()).hexdigest()

@@ -79,7 +79,7 @@ class SimulationEvaluator:
         self.run_seed = cfg.algorithm.seed if run_seed is None else run_seed
         self.plant = make_plant(cfg)
         A, B, x_op, u_op = controller_model(cfg, self.plant)
-        self.setup = make_setup(cfg, A, B, self.plant.step_fn, self.plant.pos_fn, self.plant.aux_fn, x_op, u_op)
+        self.setup = make_setup(cfg, A, B, self.plant.plant_kind, x_op, u_op)
         self.settings = MetricSettings.from_config(cfg.metrics)
         self.u_ss_gain = float(self.setup.eq1[-1]) if cfg.controller.input_rate else 0.0
 

@@ -1,8 +1,8 @@
 """Scenarios and plants: the arrays the compiled loop needs for a list of step scenarios.
 
 A :class:`Plant` knows how to give per-scenario parameter vectors (supply pressure, perturbations),
-initial states at the start position (reproducible from a seed) and the compiled step/position
-functions. Noise seeds derive only from (run seed, candidate id, scenario index, scenario seed)
+initial states at the start position (reproducible from a seed) and the plant kind of the
+compiled loop. Noise seeds derive only from (run seed, candidate id, scenario index, scenario seed)
 (:func:`noise_seed`), so results do not depend on workers or chunking.
 """
 
@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from tuning.closed_loop import linear_aux, linear_params, linear_position, linear_step
+from tuning.closed_loop import PLANT_LINEAR, linear_params
 
 
 def noise_seed(run_seed: int, candidate_id: str, scenario_index: int, scenario_seed: int) -> int:
@@ -45,9 +45,7 @@ class Plant:
     """The simulated plant of a job (built once per worker)."""
 
     kind: str
-    step_fn: object
-    pos_fn: object
-    aux_fn: object
+    plant_kind: int
     dt: float
     A: np.ndarray | None = None  # linear plant
     B: np.ndarray | None = None
@@ -93,7 +91,7 @@ def make_plant(cfg) -> Plant:
 
         pl = cfg.plant
         A, B = benchmark_plant(b0=pl.b0, a2=pl.a2, a1=pl.a1, a0=pl.a0)
-        return Plant("linear", linear_step, linear_position, linear_aux, pl.sample_time_s, A, B, pl.measurement_noise_std)
+        return Plant("linear", PLANT_LINEAR, pl.sample_time_s, A, B, pl.measurement_noise_std)
     from tuning.valve_plant import make_valve_plant
 
     return make_valve_plant(cfg)

@@ -9,19 +9,8 @@ valve's own (``simulation.sample_time_us`` of its config); ``plant.sample_time_s
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
 
-from plant_models.valve import valve_coil_current, valve_initial_state, valve_position, valve_step
-
-
-@njit(cache=True)
-def valve_pos(params, state):  # pragma: no cover - compiled
-    return valve_position(state)
-
-
-@njit(cache=True)
-def valve_current(params, state):  # pragma: no cover - compiled
-    return valve_coil_current(state)
+from plant_models.valve import valve_initial_state
 
 
 def make_valve_plant(cfg):
@@ -35,7 +24,9 @@ def make_valve_plant(cfg):
         raise ConfigError(
             f"plant.sample_time_s: {cfg.plant.sample_time_s} differs from the valve's sample time {dt}"
         )
-    return Plant("valve", valve_step, valve_pos, valve_current, dt, valve_cfg=vcfg)
+    from tuning.closed_loop import PLANT_VALVE
+
+    return Plant("valve", PLANT_VALVE, dt, valve_cfg=vcfg)
 
 
 def valve_scenario_params(plant, scenario, pert) -> np.ndarray:
