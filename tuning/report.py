@@ -225,3 +225,23 @@ _SCRIPT = r"""
   window.mptscReport = {data: data, show: show, visible: visible};
 })();
 """
+
+
+def report_from_run(reader) -> str:
+    """The report of a run directory (a :class:`tuning.run_reader.RunReader`): its current
+    front, the stored traces of the front members, the hypervolume and reference point."""
+    from tuning.front_inspect import front_view
+
+    view = front_view(reader)
+    archive = reader.archive()
+    traces = {}
+    for row in view.rows:
+        trace = reader.trace(str(row["id"]))
+        if trace is not None:
+            traces[str(row["id"])] = {
+                name: {k: tr[k] for k in ("t", "x_ref", "x1", "u")} for name, tr in trace.items()
+            }
+    meta = {"evaluations": view.n_evaluations, "front size": len(view.rows),
+            "hypervolume": view.hypervolume, "reference point": view.reference_point,
+            "knee": view.knee_id, "config sha256": reader.config_hash()}
+    return build_report(reader.name, view.rows, list(archive.var_names), traces, meta)

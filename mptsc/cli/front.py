@@ -1,0 +1,191 @@
+"""``mptsc front show|pick|plot|compare|verify|report``: inspect a run's Pareto front.
+
+Every subcommand reads a run directory written by ``mptsc tune`` (also while it is running).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser("front", help="inspect results: show, pick, plot, compare, verify, report")
+    sub = parser.add_subparsers(dest="front_command", metavar="ACTION", required=True)
+
+    show = sub.add_parser("show", help="the front as a table, with knee and hypervolume")
+    show.add_argument("run", metavar="RUN")
+    show.add_argument("--sort", default="rise_time_s",
+                      help="objective to sort by: rise_time_s, settling_time_s, overshoot_pct")
+    show.add_argument("--json", action="store_true", help="one JSON document for scripts")
+    show.set_defaults(func=_show)
+
+    pick = sub.add_parser("pick", help="choose a candidate and write its parameter file")
+    pick.add_argument("run", metavar="RUN")
+    rule = pick.add_mutually_exclusive_group(required=True)
+    rule.add_argument("--knee", action="store_true", help="the knee point (pymoo HighTradeoffPoints)")
+    rule.add_argument("--weights", metavar="W1,W2,W3",
+                      help="pseudo-weights for rise time, settling time, overshoot")
+    rule.add_argument("--id", dest="candidate_id", metavar="ID", help="an evaluation id, e.g. g3-i7")
+    pick.add_argument("--out", required=True, metavar="FILE", help="parameter file to write (TOML)")
+    pick.set_defaults(func=_pick)
+
+    plot = sub.add_parser("plot", help="PNG figures of the front and its members")
+    plot.add_argument("run", metavar="RUN")
+    plot.add_argument("--out", metavar="DIR", help="output folder (default RUN/plots)")
+    plot.add_argument("--ids", metavar="ID,ID", help="members whose step responses to draw")
+    plot.set_defaults(func=_plot)
+
+    compare = sub.add_parser("compare", help="two fronts: hypervolumes and dominated shares")
+    compare.add_argument("run_a", metavar="RUN_A")
+    compare.add_argument("run_b", metavar="RUN_B")
+    compare.add_argument("--out", metavar="FILE", help="figure (default RUN_A/compare.png)")
+    compare.add_argument("--json", action="store_true")
+    compare.set_defaults(func=_compare)
+
+    verify = sub.add_parser("verify", help="re-run a candidate and report the spread")
+    verify.add_argument("run", metavar="RUN")
+    verify.add_argument("--id", dest="candidate_id", required=True, metavar="ID")
+    verify.add_argument("--repeats", type=int, default=5)
+    verify.add_argument("--bench", metavar="CONFIG", help="a campaign config: re-run on its benches")
+    verify.add_argument("--json", action="store_true")
+    verify.set_defaults(func=_verify)
+
+    report = sub.add_parser("report", help="a self-contained interactive HTML report")
+    report.add_argument("run", metavar="RUN")
+    report.add_argument("--out", metavar="FILE", help="HTML file (default RUN/report.html)")
+    report.set_defaults(func=_report)
+
+
+def _reader(path: str):
+    from tuning.run_reader import RunReader
+
+    return RunReader(path)
+
+
+def _show(args: argparse.Namespace) -> int:
+    from tuning.front_inspect import front_view
+
+    view = front_view(_reader(args.run), args.sort)
+    if args.json:
+        print(json.dumps({"run": view.run, "n_evaluations": view.n_evaluations,
+                          "hypervolume": view.hypervolume, "reference_point": view.reference_point,
+                          "knee": view.knee_id, "front": view.rows, "robustness": view.robustness}))
+        return 0
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=f"{view.run}: {len(view.rows)} front members of {view.n_evaluations} evaluations")
+    names = [k for k in (view.rows[0] if view.rows else {}) if k not in ("knee", "status")]
+    for name in names:
+        table.add_column(name, justify="right")
+    table.add_column("knee")
+    for row in view.rows:
+        table.add_row(*[row[n] if isinstance(row[n], str) else f"{row[n]:.4g}" for n in names],
+                      "*" if row.get("knee") else "")
+    console = Console(width=None if sys.stdout.isatty() else 200)
+    console.print(table)
+    if view.hypervolume is not None:
+        console.print(f"hypervolume {view.hypervolume:.6g} (reference point {view.reference_point})")
+    if view.robustness:
+        console.print(f"robustness rows for {len(view.robustness)} members in robustness.csv")
+    return 0
+
+
+def _pick(args: argparse.Namespace) -> int:
+    from tuning.front_inspect import params_toml, pick_index
+
+    reader = _reader(args.run)
+    archive = reader.archive()
+    weights = None
+    if args.weights is not None:
+        try:
+            weights = [float(w) for w in args.weights.split(",")]
+        except ValueError:
+            raise ValueError(f"--weights: expected three numbers like 1,1,2, got {args.weights!r}") from None
+    index = pick_index(archive, knee=args.knee, weights=weights, candidate_id=args.candidate_id)
+    rule = "knee" if args.knee else (f"weights {args.weights}" if weights else "id")
+    out = Path(args.out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    out.write_text(params_toml(archive, index, reader.path, reader.config_hash(), rule), encoding="utf-8")
+    print(f"picked {archive.ids[index]} ({rule}) -> {out}")
+    return 0
+
+
+def _plot(args: argparse.Namespace) -> int:
+    from tuning.front_plots import plot_run
+
+    reader = _reader(args.run)
+    out = Path(args.out) if args.out else reader.path / "plots"
+    ids = args.ids.split(",") if args.ids else None
+    for name, path in plot_run(reader, out, ids).items():
+        print(f"{name}: {path}")
+    return 0
+
+
+def _compare(args: argparse.Namespace) -> int:
+    from tuning.front_inspect import compare_runs
+    from tuning.front_plots import plot_comparison
+
+    a, b = _reader(args.run_a), _reader(args.run_b)
+    result = compare_runs(a, b)
+    out = Path(args.out) if args.out else a.path / "compare.png"
+    plot_comparison(result, out)
+    summary = {
+        "runs": list(result.names), "reference_point": result.reference_point.tolist(),
+        "hypervolume": dict(zip(result.names, result.hypervolumes)),
+        "front_size": dict(zip(result.names, (len(f) for f in result.fronts))),
+        f"share_of_{result.names[0]}_dominated_by_{result.names[1]}": result.dominated_share[0],
+        f"share_of_{result.names[1]}_dominated_by_{result.names[0]}": result.dominated_share[1],
+        "figure": str(out),
+    }
+    if args.json:
+        print(json.dumps(summary))
+    else:
+        print(f"{'run':<24} {'front':>6} {'hypervolume':>14} {'dominated by other':>20}")
+        for k, name in enumerate(result.names):
+            print(f"{name:<24} {len(result.fronts[k]):>6} {result.hypervolumes[k]:>14.6g}"
+                  f" {100 * result.dominated_share[k]:>19.1f}%")
+        print(f"common reference point {result.reference_point.tolist()}; figure {out}")
+    return 0
+
+
+def _verify(args: argparse.Namespace) -> int:
+    from tuning.config import load_config
+    from tuning.evaluator import SimulationEvaluator
+    from tuning.front_verify import verify_candidate
+
+    reader = _reader(args.run)
+    archive = reader.archive()
+    index = archive.index_of(args.candidate_id)
+    cfg = load_config(reader.path / "config.toml")
+    params = {n: float(v) for n, v in zip(archive.var_names, archive.P[index])}
+    if args.bench:
+        from hil.campaign import make_evaluator  # the CLI is the one place that may import hil
+
+        evaluator = make_evaluator(args.bench)
+    else:
+        evaluator = SimulationEvaluator(cfg)
+    result = verify_candidate(evaluator, args.candidate_id, params, archive.F[index],
+                              list(cfg.scenarios.train), args.repeats)
+    if args.json:
+        print(json.dumps({"id": result.candidate_id, "statuses": result.statuses, "table": result.table()}))
+        return 0
+    where = f"bench ({args.bench})" if args.bench else "simulator"
+    print(f"{args.candidate_id}: {args.repeats} re-runs on the {where}; statuses {sorted(set(result.statuses))}")
+    print(f"{'objective':<18} {'tuned':>11} {'mean':>11} {'std':>11} {'min':>11} {'max':>11}")
+    for row in result.table():
+        print(f"{row['objective']:<18} " + " ".join(f"{row[k]:>11.5g}" for k in ("tuned", "mean", "std", "min", "max")))
+    return 0
+
+
+def _report(args: argparse.Namespace) -> int:
+    from tuning.report import report_from_run
+
+    reader = _reader(args.run)
+    out = Path(args.out) if args.out else reader.path / "report.html"
+    out.write_text(report_from_run(reader), encoding="utf-8")
+    print(f"report: {out} ({out.stat().st_size / 1e6:.1f} MB)", file=sys.stderr)
+    return 0

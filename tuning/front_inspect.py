@@ -1,0 +1,129 @@
+"""What ``mptsc front show|pick|compare`` compute from run directories (no printing here)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from tuning.decision import dominated_share, hypervolume, knee_index, weighted_index
+from tuning.metrics import OBJECTIVE_NAMES
+from tuning.run_reader import Archive, RunReader
+
+
+@dataclass(frozen=True)
+class FrontView:
+    """The current front of a run: rows sorted by ``sort_by``, the knee's id, the hypervolume
+    against the run's reference point, the robustness rows of front members by id."""
+
+    run: str
+    rows: list[dict[str, object]]
+    knee_id: str | None
+    hypervolume: float | None
+    reference_point: list[float] | None
+    n_evaluations: int
+    robustness: dict[str, list[dict[str, str]]]
+
+
+def front_view(reader: RunReader, sort_by: str = "rise_time_s") -> FrontView:
+    """The feasible non-dominated set of every archived evaluation, with knee and hypervolume."""
+    if sort_by not in OBJECTIVE_NAMES:
+        raise ValueError(f"--sort: expected one of {', '.join(OBJECTIVE_NAMES)}, got {sort_by!r}")
+    archive = reader.archive()
+    idx = archive.front_indices()
+    rows = [archive.row(i) for i in idx]
+    knee_id = None
+    if len(idx):
+        knee_id = archive.ids[idx[knee_index(archive.F[idx])]]
+        for row in rows:
+            row["knee"] = row["id"] == knee_id
+    rows.sort(key=lambda r: (r[sort_by], r["id"]))
+    ref = reader.reference_point()
+    hv = hypervolume(archive.F[idx], ref) if ref is not None else None
+    robust: dict[str, list[dict[str, str]]] = {}
+    for entry in reader.robustness():
+        robust.setdefault(entry.get("id", ""), []).append(entry)
+    return FrontView(reader.name, rows, knee_id, hv, None if ref is None else ref.tolist(),
+                     len(archive.ids), robust)
+
+
+def pick_index(archive: Archive, *, knee: bool = False, weights: list[float] | None = None,
+               candidate_id: str | None = None) -> int:
+    """Archive index chosen by exactly one rule: the knee, pseudo-weights over the three
+    objectives (rise, settling, overshoot), or an id (which need not be on the front)."""
+    rules = sum([knee, weights is not None, candidate_id is not None])
+    if rules != 1:
+        raise ValueError("pick: give exactly one of --knee, --weights, --id")
+    if candidate_id is not None:
+        return archive.index_of(candidate_id)
+    idx = archive.front_indices()
+    if idx.size == 0:
+        raise ValueError("pick: the run has no feasible evaluation yet")
+    F = archive.F[idx]
+    return int(idx[knee_index(F) if knee else weighted_index(F, weights)])
+
+
+def params_toml(archive: Archive, index: int, run_dir: Path, config_hash: str | None,
+                rule: str) -> str:
+    """The parameter file of a picked candidate: ``[params]`` (what ``tune --seed-params``,
+    ``simulate --params``, ``front verify`` and ``export`` read) and ``[provenance]``."""
+    row = archive.row(index)
+    lines = ["# Picked by mptsc front pick", "[params]"]
+    lines += [f"{name} = {float(row[name])!r}" for name in archive.var_names]
+    lines += ["", "[provenance]", f'run = "{Path(run_dir).resolve()}"', f'id = "{row["id"]}"',
+              f'rule = "{rule}"', f'config_sha256 = "{config_hash or ""}"', f'status = "{row["status"]}"']
+    lines += [f"{name} = {float(row[name])!r}" for name in OBJECTIVE_NAMES]
+    return "\n".join(lines) + "\n"
+
+
+def read_params_file(path: str | Path) -> tuple[dict[str, float], dict[str, object]]:
+    """(params, provenance) of a file written by :func:`params_toml`."""
+    import tomllib
+
+    p = Path(path)
+    if not p.is_file():
+        raise ValueError(f"params: file not found: {p}")
+    data = tomllib.loads(p.read_text(encoding="utf-8"))
+    if not isinstance(data.get("params"), dict):
+        raise ValueError(f"params: {p} has no [params] table")
+    return {k: float(v) for k, v in data["params"].items()}, dict(data.get("provenance", {}))
+
+
+@dataclass(frozen=True)
+class Comparison:
+    """Two fronts on a common reference point (the worse of both runs' points, per objective)."""
+
+    names: tuple[str, str]
+    fronts: tuple[np.ndarray, np.ndarray]
+    reference_point: np.ndarray
+    hypervolumes: tuple[float, float]
+    dominated_share: tuple[float, float]  # share of A dominated by B, of B dominated by A
+
+
+def compare_fronts(name_a: str, F_a: np.ndarray, name_b: str, F_b: np.ndarray,
+                   reference: np.ndarray | None = None) -> Comparison:
+    """Hypervolumes on a common reference point and the mutually dominated shares."""
+    both = np.vstack([F_a, F_b])
+    if reference is None:
+        reference = both.max(axis=0) * 1.1 + 1e-12
+    share_a = dominated_share(F_a, F_b) if len(F_a) and len(F_b) else 0.0
+    share_b = dominated_share(F_b, F_a) if len(F_a) and len(F_b) else 0.0
+    return Comparison((name_a, name_b), (F_a, F_b), np.asarray(reference, float),
+                      (hypervolume(F_a, reference), hypervolume(F_b, reference)), (share_a, share_b))
+
+
+def compare_runs(reader_a: RunReader, reader_b: RunReader) -> Comparison:
+    """:func:`compare_fronts` of two runs' current fronts; the reference point is the
+    component-wise maximum of both runs' stored reference points (or of both fronts)."""
+    fronts = []
+    refs = []
+    for reader in (reader_a, reader_b):
+        archive = reader.archive()
+        fronts.append(archive.F[archive.front_indices()])
+        refs.append(reader.reference_point())
+    reference = np.maximum(refs[0], refs[1]) if all(r is not None for r in refs) else None
+    name_a, name_b = str(reader_a.path), str(reader_b.path)
+    if reader_a.name != reader_b.name:
+        name_a, name_b = reader_a.name, reader_b.name
+    return compare_fronts(name_a, fronts[0], name_b, fronts[1], reference)
