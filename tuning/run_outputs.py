@@ -1,4 +1,5 @@
-"""End-of-run outputs: front traces (npz), pareto.png, convergence.png, robustness.csv, summary.json."""
+"""End-of-run outputs of ``mptsc tune``: front traces (npz), pareto.png, convergence.png,
+robustness.csv, summary.json (the interactive HTML report is :mod:`tuning.report`)."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 import numpy as np
 
 from tuning.evaluator import Candidate
+from tuning.npz import save_npz
 from tuning.front import feasible_mask
 from tuning.metrics import METRIC_NAMES, OBJECTIVE_NAMES
 
@@ -43,7 +45,7 @@ def write_traces(cfg, out: Path, cands: list[Candidate], scenarios=None) -> list
             arrays[f"ref_{s}"] = np.full(n, sc.target)
             arrays[f"start_{s}"] = np.array(sc.start)
         path = tdir / f"{c.id}.npz"
-        np.savez(path, **arrays)
+        save_npz(path, arrays)
         paths.append(path)
     return paths
 
