@@ -147,16 +147,16 @@ _SCRIPT = r"""
       type: 'scatter3d', mode: 'markers', x: rows.map(r => r[objectives[0]]),
       y: rows.map(r => r[objectives[1]]), z: rows.map(r => r[objectives[2]]),
       customdata: ids, text: text, hoverinfo: 'text', marker: {size: 5, color: color}
-    }], {margin: {l: 0, r: 0, t: 30, b: 0}, title: 'front (3-D)',
-        scene: {xaxis: {title: labels[objectives[0]]}, yaxis: {title: labels[objectives[1]]},
-                zaxis: {title: labels[objectives[2]]}}});
+    }], {margin: {l: 0, r: 0, t: 30, b: 0}, title: {text: 'front (3-D)'},
+        scene: {xaxis: {title: {text: labels[objectives[0]]}}, yaxis: {title: {text: labels[objectives[1]]}},
+                zaxis: {title: {text: labels[objectives[2]]}}}});
     [[0, 1], [0, 2], [1, 2]].forEach(([a, b]) => {
       Plotly.react('pair-' + a + '-' + b, [{
         type: 'scatter', mode: 'markers', x: rows.map(r => r[objectives[a]]),
         y: rows.map(r => r[objectives[b]]), customdata: ids, text: text, hoverinfo: 'text',
         marker: {size: 9, color: color}
       }], {margin: {l: 60, r: 10, t: 10, b: 50}, hovermode: 'closest',
-          xaxis: {title: labels[objectives[a]]}, yaxis: {title: labels[objectives[b]]}});
+          xaxis: {title: {text: labels[objectives[a]]}}, yaxis: {title: {text: labels[objectives[b]]}}});
     });
   }
   function paramsText(r) {
@@ -182,9 +182,9 @@ _SCRIPT = r"""
                      yaxis: 'y2', line: {width: 1}, meta: {scenario: scenario, signal: 'u'}});
       });
     }
-    Plotly.react('steps', traces, {title: per ? 'step responses of ' + id : 'no trace stored for ' + id,
-      xaxis: {title: 't [s]'}, yaxis: {title: 'position [%]', domain: [0.4, 1]},
-      yaxis2: {title: 'u [%]', domain: [0, 0.3]}, margin: {t: 40}});
+    Plotly.react('steps', traces, {title: {text: per ? 'step responses of ' + id : 'no trace stored for ' + id},
+      xaxis: {title: {text: 't [s]'}}, yaxis: {title: {text: 'position [%]'}, domain: [0.4, 1]},
+      yaxis2: {title: {text: 'u [%]'}, domain: [0, 0.3]}, margin: {t: 40}});
     draw();
   }
   objectives.forEach(o => {

@@ -142,3 +142,35 @@ def test_show_on_a_run_still_being_written(tmp_path):
     finally:
         proc.kill()
         proc.wait()
+
+
+@pytest.mark.browser
+def test_report_of_a_real_run_in_headless_chromium(run_dir, tmp_path):
+    from tests.browser import chromium_page, click_scatter_point
+    from tuning.report import decimation_indices
+
+    html = tmp_path / "report.html"
+    done = mptsc("front", "report", run_dir, "--out", html)
+    assert done.returncode == 0, done.stderr
+    reader = RunReader(run_dir)
+    archive = reader.archive()
+    front = archive.front_indices()
+    with chromium_page() as page:
+        page.goto(html.as_uri())
+        page.wait_for_function("window.mptscReport !== undefined")
+        plotted = page.evaluate("() => { const gd = document.getElementById('pair-0-1');"
+                                " return {ids: gd.data[0].customdata, x: gd.data[0].x, y: gd.data[0].y}; }")
+        assert sorted(plotted["ids"]) == sorted(archive.ids[i] for i in front)
+        for cid, x, y in zip(plotted["ids"], plotted["x"], plotted["y"]):
+            k = archive.ids.index(cid)
+            assert (x, y) == (archive.F[k, 0], archive.F[k, 1])
+        target = len(plotted["ids"]) // 2
+        click_scatter_point(page, "pair-0-1", target)
+        chosen = plotted["ids"][target]
+        page.wait_for_function(f"document.getElementById('selected-id').textContent === '{chosen}'")
+        shown = page.evaluate("() => document.getElementById('steps').data.map(t => ({name: t.name, y: t.y}))")
+        trace = reader.trace(chosen)
+        scenario = reader.scenario_names()[0]
+        stored = trace[scenario]["x1"][decimation_indices(trace[scenario]["x1"].size)]
+        np.testing.assert_allclose(next(s["y"] for s in shown if s["name"] == f"{scenario} x1"), stored)
+        page.screenshot(path=str(tmp_path / "report.png"), full_page=True)
