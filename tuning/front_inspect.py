@@ -123,7 +123,7 @@ def compare_runs(reader_a: RunReader, reader_b: RunReader) -> Comparison:
         fronts.append(archive.F[archive.front_indices()])
         refs.append(reader.reference_point())
     reference = np.maximum(refs[0], refs[1]) if all(r is not None for r in refs) else None
-    name_a, name_b = str(reader_a.path), str(reader_b.path)
-    if reader_a.name != reader_b.name:
-        name_a, name_b = reader_a.name, reader_b.name
+    name_a, name_b = reader_a.name, reader_b.name
+    if name_a == name_b:  # same run name (or the same run twice): keep the two apart
+        name_a, name_b = f"{name_a} (A)", f"{name_b} (B)"
     return compare_fronts(name_a, fronts[0], name_b, fronts[1], reference)

@@ -147,7 +147,7 @@ class RunReader:
         if not path.is_file():
             return None
         with np.load(path, allow_pickle=False) as data:
-            dt = float(data["dt"])
+            dt = float(np.asarray(data["dt"]).reshape(-1)[0])
             out = {}
             for s, name in enumerate(self.scenario_names()):
                 if f"x_{s}" not in data:
