@@ -1,0 +1,49 @@
+"""``mptsc identify``: identify the third-order linear valve model (companion form, state
+[x1, x1', x1'']) from a recorded trace, or record one on the simulated valve first.
+
+    mptsc identify --trace TRACE.npz --area small --out configs/my_model.toml
+    mptsc identify --valve configs/valve_4wrpeh6.toml --area large --seed 1 --out model.toml
+
+A thin wrapper over :mod:`tuning.identification` (``record_identification_trace``,
+``identify_from_trace``, ``save_linear_model``).
+"""
+
+from __future__ import annotations
+
+import argparse
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("identify", help="identify the linear valve model from a trace",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    src = p.add_mutually_exclusive_group()
+    src.add_argument("--trace", help="recorded trace (.npz or .csv with t, u, x1)")
+    src.add_argument("--valve", default=None,
+                     help="record a trace on the simulated valve with this config (default: configs/valve_4wrpeh6.toml)")
+    p.add_argument("--area", default="small", help="operating area label (simulated: small or large)")
+    p.add_argument("--seed", type=int, default=1, help="seed of the simulated excitation and noise")
+    p.add_argument("--pressure-bar", type=float, default=None, help="supply pressure of the simulated valve")
+    p.add_argument("--fit-fraction", type=float, default=0.7, help="leading fraction used for the fit")
+    p.add_argument("--out", required=True, help="model TOML to write")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from pathlib import Path
+
+    from tuning import identification as ident
+
+    if args.trace:
+        trace = args.trace
+        provenance = f"trace {args.trace}"
+    else:
+        valve = args.valve or str(Path(__file__).resolve().parents[2] / "configs" / "valve_4wrpeh6.toml")
+        trace = ident.record_identification_trace(valve, args.area, args.seed, pressure_bar=args.pressure_bar)
+        provenance = f"simulated valve {valve}, area {args.area!r}, seed {args.seed}"
+    model, report = ident.identify_from_trace(trace, args.area, fit_fraction=args.fit_fraction,
+                                              provenance=provenance)
+    ident.save_linear_model(model, args.out, header=f"Identified by: mptsc identify ({provenance})")
+    print(f"a2 = {model.a2:.6g}, a1 = {model.a1:.6g}, a0 = {model.a0:.6g}, b0 = {model.b0:.6g} "
+          f"(DC gain {model.dc_gain:.4g}); held-out NRMSE {report['nrmse_holdout_percent']:.2f} %")
+    print(f"wrote {args.out}")
+    return 0
