@@ -31,7 +31,7 @@ def execute_notebook(path: pathlib.Path, env: dict[str, str], timeout: int = 600
 
 
 def test_every_notebook_is_covered():
-    assert {p.name for p in NOTEBOOKS} >= {"paper_reproduction.ipynb"}
+    assert {p.name for p in NOTEBOOKS} == {"paper_reproduction.ipynb", "pareto_front.ipynb"}
 
 
 @pytest.mark.notebook
@@ -40,3 +40,17 @@ def test_paper_reproduction_notebook(tmp_path):
                      {"MPTSC_REPO": str(ROOT), "MPTSC_NOTEBOOK_OUT": str(tmp_path),
                       "PYTHONPATH": str(ROOT)})
     assert (tmp_path / "paper" / "trajectory_fan.png").exists()
+
+
+@pytest.mark.notebook
+@pytest.mark.slow
+def test_pareto_front_notebook_on_a_small_run(tmp_path):
+    from tests.tuning.tune_helpers import mptsc, write_config
+
+    cfg = write_config(tmp_path / "tiny.toml", **{"algorithm.pop_size": 8, "algorithm.n_gen": 2,
+                                                  "robustness.enabled": False})
+    done = mptsc("tune", cfg, "--out", tmp_path / "run", "--quiet", "--serial")
+    assert done.returncode == 0, done.stderr
+    execute_notebook(ROOT / "notebooks" / "pareto_front.ipynb",
+                     {"MPTSC_REPO": str(ROOT), "MPTSC_RUN": str(tmp_path / "run"),
+                      "PYTHONPATH": str(ROOT)})
