@@ -109,21 +109,27 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
         costs[j] = 0.0
         violation[j] = 0.0
     for l in range(n_p):
-        for j in range(n_u):
-            square[j] = 0.0
-        for q in range(m):
-            zq = z[l, q]
-            hq = gamma_f[l, q]
-            for j in range(n_u):
-                e = zq + inputs[j] * hq
-                square[j] += e * e
         weight = tables.weights[l]
         a0 = b[l, 0] - x_ref
         g0 = gamma[l, 0]
+        if m == 0:
+            for j in range(n_u):
+                square[j] = 0.0
+        else:
+            zq = z[l, 0]
+            hq = gamma_f[l, 0]
+            for j in range(n_u):
+                e = zq + inputs[j] * hq
+                square[j] = e * e
+            for q in range(1, m):
+                zq = z[l, q]
+                hq = gamma_f[l, q]
+                for j in range(n_u):
+                    e = zq + inputs[j] * hq
+                    square[j] += e * e
         for j in range(n_u):
             u = inputs[j]
-            crossed = (a0 + u * g0) * side < 0.0
-            w = zeta if crossed else 1.0
+            w = zeta if (a0 + u * g0) * side < 0.0 else 1.0
             costs[j] += weight * (w * square[j] + r * u * u)
         if safe:
             for n in range(tables.bounded.shape[0]):
