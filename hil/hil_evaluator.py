@@ -1,0 +1,170 @@
+"""``HilEvaluator``: tuning's Evaluator interface with the experiments run on benches over CAN.
+
+For a batch of candidates: pre-flight of every bench (once, before the first experiment:
+reachable, IDLE, free, hashes equal - else a clear error), screening of every candidate in
+simulation (one the simulation shows hitting a bench limit or diverging is SCREENED_OUT:
+penalty + violation, never sent to a bench), then the others on the benches (one candidate at
+a time per bench, all benches in parallel), objectives from the measured traces with the SAME
+metric code as the simulation (:mod:`tuning.metrics` through :mod:`hil.sim_adapter`).
+
+Statuses: COMPLETE; RETRIED (complete after recorded infrastructure retries); CANDIDATE_FAULT
+(a limit abort on the bench, or a trace the metrics reject: penalty + violation);
+SCREENED_OUT. Infrastructure faults beyond the retry budget raise ``InfrastructureError``
+(tuning stops resumably). Perturbed-plant robustness runs are simulation-only and refused.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from hil.bench_config import BenchSettings
+from hil.journal import Journal
+from hil.params import BenchParams
+from hil.pool import CandidateJob
+from hil.runner import ScenarioJob, ScenarioRun
+from hil.sim_adapter import Candidate, EvaluationResult, SimModel, Status, screen_trace
+
+OnChunk = Callable[[list[int], EvaluationResult], None]
+
+
+def float32_params(params: dict[str, float]) -> dict[str, float]:
+    """The candidate as the bench receives it (float32-rounded, back to float)."""
+    bp = BenchParams(float(params["q11"]), float(params["q22"]), float(params["zeta"]),
+                     float(params["lambda"]), float(params["t_p"]), 0).as_float32()
+    return {"q11": bp.q11, "q22": bp.q22, "zeta": bp.zeta, "lambda": bp.lam, "t_p": bp.t_p}
+
+
+class HilEvaluator:
+    """Evaluator over a pool of benches (:class:`hil.pool.ThreadBenchPool` or the ray pool).
+
+    Args:
+        sim: the tuning config's simulation pieces (scenario table, metrics, screening).
+        pool: benches (``names``, ``preflight()``, ``run(jobs, on_done)``, ``close()``).
+        settings: the benches' limits (screening uses the same).
+        screen: simulate every candidate first (SCREENED_OUT ones never reach a bench).
+        journal: where screening decisions are recorded (None: not recorded).
+    """
+
+    def __init__(self, sim: SimModel, pool: Any, *, settings: BenchSettings, screen: bool = True,
+                 journal: Journal | None = None) -> None:
+        self.sim = sim
+        self.cfg = sim.cfg
+        self.pool = pool
+        self.settings = settings
+        self.screen = screen
+        self.journal = journal
+        self.workers = len(pool.names)
+        self.preflight_info: list[dict[str, Any]] | None = None
+        self.screened_out = 0
+        self.attempt_log: list[tuple[str, str, str]] = []
+
+    def preflight(self) -> list[dict[str, Any]]:
+        """Pre-flight all benches now (done automatically before the first experiment)."""
+        t0 = time.perf_counter()
+        self.preflight_info = self.pool.preflight()
+        self.preflight_s = time.perf_counter() - t0
+        return self.preflight_info
+
+    # ------------------------------------------------------------------ Evaluator
+    def evaluate(self, candidates: Sequence[Candidate], scenarios: Sequence | None = None) -> EvaluationResult:
+        """tuning's Evaluator interface: F, G, statuses for *candidates* on *scenarios*
+        (default the config's train scenarios)."""
+        scen = list(self.cfg.scenarios.train if scenarios is None else scenarios)
+        return self._evaluate(list(candidates), scen, None)
+
+    def run(self, candidates: Sequence[Candidate], which: str = "train", pert: object = None,
+            on_chunk: OnChunk | None = None) -> EvaluationResult:
+        """The tuning driver's call (``tuning.tune.run_tune``): *on_chunk* gets each candidate
+        as soon as it is done (so a killed run keeps it)."""
+        if pert is not None:
+            raise ValueError("HIL: perturbed plants exist only in simulation; set [robustness] enabled = false")
+        return self._evaluate(list(candidates), self.sim.scenarios(which), on_chunk)
+
+    def close(self) -> None:
+        """Close the benches' runners and the journal."""
+        self.pool.close()
+        if self.journal is not None:
+            self.journal.close()
+
+    # ------------------------------------------------------------------ internals
+    def _screen(self, cand: Candidate, scen: list, index_of: list[int]) -> str | None:
+        p32 = float32_params(cand.params)
+        for s, sc in zip(index_of, scen):
+            tr = self.sim.simulate(p32, sc, cand.id, s)
+            why = screen_trace(tr, self.settings.position_limit_percent, self.settings.current_limit_A)
+            if why is not None:
+                return f"scenario {s} ({sc.name}): {why}"
+        return None
+
+    def _evaluate(self, cands: list[Candidate], scen: list, on_chunk: OnChunk | None) -> EvaluationResult:
+        n = len(cands)
+        table_ids = [self.sim.scenario_id(sc) for sc in scen]
+        index_of = list(range(len(scen)))
+        per: list[np.ndarray | None] = [None] * n
+        status: list[Status | None] = [None] * n
+        wall = np.zeros(n)
+        worker = [""] * n
+        jobs: list[CandidateJob] = []
+        scen_jobs = tuple(
+            ScenarioJob(i, table_ids[i], self.sim.n_steps(sc), float(sc.duration_s)) for i, sc in enumerate(scen)
+        )
+
+        def emit(pos: int) -> None:
+            if on_chunk is not None:
+                on_chunk([pos], self.sim.result_from_metrics([per[pos]], [status[pos]], [cands[pos].id],
+                                                            [wall[pos]], [worker[pos]]))
+
+        for pos, c in enumerate(cands):
+            if not all(np.isfinite(float(v)) for v in c.params.values()):
+                per[pos] = np.array([self.sim.penalty(sc) for sc in scen])
+                status[pos] = Status.CANDIDATE_FAULT
+                worker[pos] = "host"
+                emit(pos)
+                continue
+            if self.screen:
+                t0 = time.perf_counter()
+                why = self._screen(c, scen, index_of)
+                if why is not None:
+                    per[pos] = np.array([self.sim.penalty(sc) for sc in scen])
+                    status[pos] = Status.SCREENED_OUT
+                    wall[pos] = time.perf_counter() - t0
+                    worker[pos] = "screening"
+                    self.screened_out += 1
+                    if self.journal is not None:
+                        eid = self.journal.begin(c.id, -1, "screening", tuple(float32_params(c.params).values()))
+                        self.journal.finish(eid, Status.SCREENED_OUT.value, why)
+                    emit(pos)
+                    continue
+            jobs.append(CandidateJob(pos, c.id, dict(c.params), scen_jobs))
+
+        def on_done(job: CandidateJob, runs: list[ScenarioRun], bench: str, w: float) -> None:
+            pos = job.position
+            rows = []
+            st = Status.COMPLETE
+            for i, (sc, r) in enumerate(zip(scen, runs)):
+                self.attempt_log.extend(r.attempts)
+                if r.status == "CANDIDATE_FAULT" or r.channels is None:
+                    rows.append(self.sim.penalty(sc))
+                    st = Status.CANDIDATE_FAULT
+                    continue
+                m, ok = self.sim.scenario_metrics(r.channels, sc)
+                rows.append(m)
+                if not ok:
+                    st = Status.CANDIDATE_FAULT
+                elif r.status == "RETRIED" and st is Status.COMPLETE:
+                    st = Status.RETRIED
+            per[pos] = np.array(rows)
+            status[pos] = st
+            wall[pos] = w
+            worker[pos] = bench
+            emit(pos)
+
+        if jobs:
+            if self.preflight_info is None:
+                self.preflight()
+            self.pool.run(jobs, on_done)
+        return self.sim.result_from_metrics(per, status, [c.id for c in cands], wall, worker)  # type: ignore[arg-type]

@@ -1,0 +1,139 @@
+"""The experiment journal: every physical experiment attempt with its ID and outcome.
+
+``experiments.sqlite`` (WAL, several writers: one per bench actor) in the run directory; each
+measurement kept as ``experiments/<exp_id>.npz`` (x_ref, x1, u [%], i_coil [A], t [s]).
+
+An attempt is inserted as ``STARTED`` *before* START is sent and updated with its outcome
+(``COMPLETE``, ``CANDIDATE_FAULT``, ``TIMEOUT``, ``INTERRUPTED``) when known, so a tuner killed
+mid-experiment leaves a ``STARTED`` row; :meth:`Journal.close_stale` marks those
+``INTERRUPTED`` on resume. A finished attempt (COMPLETE or CANDIDATE_FAULT) whose candidate,
+scenario and float32 parameters match is reused on resume instead of being run again
+(:meth:`Journal.reusable`) - experiments are neither lost nor silently repeated.
+"""
+
+from __future__ import annotations
+
+import json
+import sqlite3
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+STARTED = "STARTED"
+FINAL_OK = ("COMPLETE", "CANDIDATE_FAULT")
+
+
+@dataclass
+class Attempt:
+    """One journal row."""
+
+    exp_id: str
+    candidate_id: str
+    scenario_index: int
+    attempt: int
+    bench: str
+    params: str  # JSON of the float32 values sent (q11, q22, zeta, lambda, t_p, scenario_id)
+    status: str
+    detail: str
+    npz: str | None
+    started: float
+    finished: float | None
+
+
+class Journal:
+    """SQLite journal of experiment attempts (see module doc).
+
+    Args:
+        run_dir: the run directory (created if missing).
+    """
+
+    def __init__(self, run_dir: str | Path) -> None:
+        self.run_dir = Path(run_dir)
+        self.run_dir.mkdir(parents=True, exist_ok=True)
+        (self.run_dir / "experiments").mkdir(exist_ok=True)
+        self.path = self.run_dir / "experiments.sqlite"
+        self.con = sqlite3.connect(self.path, timeout=60.0, isolation_level=None)
+        self.con.execute("PRAGMA journal_mode=WAL")
+        self.con.execute("PRAGMA busy_timeout=60000")
+        self.con.execute(
+            "CREATE TABLE IF NOT EXISTS attempts (exp_id TEXT PRIMARY KEY, candidate_id TEXT, "
+            "scenario_index INTEGER, attempt INTEGER, bench TEXT, params TEXT, status TEXT, "
+            "detail TEXT, npz TEXT, started REAL, finished REAL)"
+        )
+        self.con.execute("CREATE INDEX IF NOT EXISTS by_cand ON attempts (candidate_id, scenario_index)")
+
+    def close(self) -> None:
+        """Close the database connection."""
+        self.con.close()
+
+    def _rows(self, sql: str, args: tuple = ()) -> list[Attempt]:
+        return [Attempt(*r) for r in self.con.execute(sql, args).fetchall()]
+
+    def attempts(self, candidate_id: str | None = None) -> list[Attempt]:
+        """All attempts (of one candidate), in start order."""
+        if candidate_id is None:
+            return self._rows("SELECT * FROM attempts ORDER BY started, exp_id")
+        return self._rows("SELECT * FROM attempts WHERE candidate_id = ? ORDER BY started, exp_id", (candidate_id,))
+
+    def begin(self, candidate_id: str, scenario_index: int, bench: str, params: tuple) -> str:
+        """Insert a STARTED attempt; returns its experiment ID ``<cand>/s<i>/a<n>``."""
+        with self.con:
+            self.con.execute("BEGIN IMMEDIATE")
+            n = self.con.execute(
+                "SELECT COALESCE(MAX(attempt), 0) FROM attempts WHERE candidate_id = ? AND scenario_index = ?",
+                (candidate_id, scenario_index),
+            ).fetchone()[0] + 1
+            exp_id = f"{candidate_id}/s{scenario_index}/a{n}"
+            self.con.execute(
+                "INSERT INTO attempts VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                (exp_id, candidate_id, scenario_index, n, bench, json.dumps(list(params)), STARTED, "", None,
+                 time.time(), None),
+            )
+        return exp_id
+
+    def finish(self, exp_id: str, status: str, detail: str = "", channels: dict[str, np.ndarray] | None = None,
+               dt: float = 1e-4) -> None:
+        """Record the outcome of *exp_id* (and its measurement as npz)."""
+        npz = None
+        if channels is not None:
+            name = exp_id.replace("/", "_") + ".npz"
+            path = self.run_dir / "experiments" / name
+            n = len(channels["x1"])
+            tmp = path.with_suffix(".tmp.npz")
+            np.savez(tmp, t=np.arange(n) * dt, **{k: np.asarray(v) for k, v in channels.items()})
+            tmp.replace(path)
+            npz = f"experiments/{name}"
+        with self.con:
+            self.con.execute(
+                "UPDATE attempts SET status = ?, detail = ?, npz = ?, finished = ? WHERE exp_id = ?",
+                (status, detail[:2000], npz, time.time(), exp_id),
+            )
+
+    def close_stale(self, detail: str = "tuner stopped during the experiment") -> int:
+        """Mark STARTED attempts INTERRUPTED (on resume); returns how many."""
+        with self.con:
+            cur = self.con.execute(
+                "UPDATE attempts SET status = 'INTERRUPTED', detail = ?, finished = ? WHERE status = ?",
+                (detail, time.time(), STARTED),
+            )
+        return cur.rowcount
+
+    def reusable(self, candidate_id: str, scenario_index: int, params: tuple) -> Attempt | None:
+        """A finished (COMPLETE / CANDIDATE_FAULT) attempt with exactly these parameters."""
+        want = json.dumps(list(params))
+        for a in self._rows(
+            "SELECT * FROM attempts WHERE candidate_id = ? AND scenario_index = ? AND status IN (?, ?) "
+            "ORDER BY attempt DESC", (candidate_id, scenario_index, *FINAL_OK),
+        ):
+            if a.params == want:
+                return a
+        return None
+
+    def load(self, attempt: Attempt) -> dict[str, np.ndarray] | None:
+        """The measurement of *attempt* (None if it has none)."""
+        if attempt.npz is None:
+            return None
+        with np.load(self.run_dir / attempt.npz) as z:
+            return {k: z[k].copy() for k in ("x_ref", "x1", "u", "i_coil")}

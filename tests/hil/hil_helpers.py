@@ -1,0 +1,63 @@
+"""Helpers of the bench/HIL tests: a short-scenario tuning config, emulated benches on a bus."""
+
+from __future__ import annotations
+
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Iterator
+
+import can
+
+from hil.bench import BenchEndpoint
+from hil.bench_config import BenchSettings, config_hash
+from hil.emulator import make_engine
+from hil.params import BenchParams
+from hil.sim_adapter import load_config
+
+REPO = Path(__file__).resolve().parents[2]
+VALVE_SIM = REPO / "configs" / "valve_sim.toml"
+
+#: short scenarios (20 ms = 200 samples): cheap experiments; the last one is long (realtime tests)
+SHORT_SCENARIOS = [
+    {"name": "up-small", "start": -5.0, "target": 5.0, "duration_s": 0.02, "pressure_bar": 100.0, "seed": 1},
+    {"name": "down-large", "start": 60.0, "target": 0.0, "duration_s": 0.03, "pressure_bar": 200.0, "seed": 2},
+]
+LONG_SCENARIOS = [
+    {"name": "long-hold", "start": 0.0, "target": 10.0, "duration_s": 3.0, "pressure_bar": 100.0, "seed": 3},
+]
+#: a candidate that behaves (no limit hit) on the short scenarios
+GOOD = {"q11": 3.0, "q22": 1e-5, "zeta": 20.0, "lambda": 0.8, "t_p": 0.002}
+
+
+def short_config(**overrides: object):
+    """valve_sim.toml with the short train scenarios and a long validation scenario."""
+    ov: dict[str, object] = {
+        "scenarios.train": SHORT_SCENARIOS, "scenarios.validation": LONG_SCENARIOS,
+        "algorithm.pop_size": 4, "algorithm.n_gen": 2, "parallel.backend": "serial",
+        "robustness.enabled": False,
+    }
+    ov.update(overrides)
+    return load_config(VALVE_SIM, ov)
+
+
+def params_of(cand: dict, scenario_id: int) -> BenchParams:
+    """BenchParams of a tuning parameter dict."""
+    return BenchParams(cand["q11"], cand["q22"], cand["zeta"], cand["lambda"], cand["t_p"], scenario_id)
+
+
+@contextmanager
+def emulated_bench(
+    bus: can.BusABC, cfg=None, settings: BenchSettings | None = None, **endpoint_kwargs: object,
+) -> Iterator[BenchEndpoint]:
+    """An emulated bench serving *bus* in a thread (stopped on exit)."""
+    cfg = cfg or short_config()
+    settings = settings or BenchSettings(sensor_noise=False)
+    engine = make_engine(cfg, settings)
+    ep = BenchEndpoint(bus, engine, config_hash=config_hash(cfg, settings), **endpoint_kwargs)
+    with ep:
+        yield ep
+
+#: a candidate that overshoots to ~21 % and draws ~2.24 A on "up-small"
+BAD = {"q11": 100.0, "q22": 1e-8, "zeta": 1.0, "lambda": 1.0, "t_p": 0.0005}
+#: settings under which BAD hits the current limit and GOOD does not
+STRICT = BenchSettings(sensor_noise=False, current_limit_A=2.0)
