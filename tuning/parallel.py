@@ -116,8 +116,7 @@ def start_ray(workers: int, address: str = "", quiet: bool = True) -> bool:
     logging.getLogger("ray").setLevel(logging.ERROR)
     kwargs = dict(include_dashboard=False, log_to_driver=False, configure_logging=False,
                   logging_level=logging.ERROR)
-    sink = io.StringIO()
-    with contextlib.redirect_stderr(sink) if quiet else contextlib.nullcontext():
+    with _quiet_fds() if quiet else contextlib.nullcontext():
         if address:
             ray.init(address=address, **{k: v for k, v in kwargs.items() if k != "include_dashboard"})
         else:
@@ -125,11 +124,35 @@ def start_ray(workers: int, address: str = "", quiet: bool = True) -> bool:
     return True
 
 
-def stop_ray() -> None:
+@contextlib.contextmanager
+def _quiet_fds():
+    """Silence stdout/stderr at the file-descriptor level (ray's C++ core writes there)."""
+    import sys
+
+    sys.stdout.flush()
+    sys.stderr.flush()
+    saved = os.dup(1), os.dup(2)
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    try:
+        os.dup2(devnull, 1)
+        os.dup2(devnull, 2)
+        with contextlib.redirect_stderr(io.StringIO()):
+            yield
+    finally:
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os.dup2(saved[0], 1)
+        os.dup2(saved[1], 2)
+        for fd in (*saved, devnull):
+            os.close(fd)
+
+
+def stop_ray(quiet: bool = True) -> None:
     import ray
 
     if ray.is_initialized():
-        ray.shutdown()
+        with _quiet_fds() if quiet else contextlib.nullcontext():
+            ray.shutdown()
 
 
 _REMOTE = None

@@ -79,6 +79,10 @@ def plan_jobs(args) -> list[tuple[object, Path]]:
     return out
 
 
+def _time(seconds: float) -> str:
+    return f"{seconds * 1e3:.3g} ms" if seconds < 1.0 else f"{seconds:.3g} s"
+
+
 def print_summary(summaries) -> None:
     from rich.console import Console
     from rich.table import Table
@@ -89,8 +93,8 @@ def print_summary(summaries) -> None:
     for s in summaries:
         knee = "-"
         if s.knee:
-            knee = (f"{s.knee['id']}: rise {s.knee['rise_time_s'] * 1e3:.3g} ms, settle "
-                    f"{s.knee['settling_time_s'] * 1e3:.3g} ms, OS {s.knee['overshoot_pct']:.2f} %")
+            knee = (f"{s.knee['id']}: rise {_time(s.knee['rise_time_s'])}, settle "
+                    f"{_time(s.knee['settling_time_s'])}, OS {s.knee['overshoot_pct']:.2f} %")
         table.add_row(s.name, str(s.n_evals), str(s.front_size), f"{s.hypervolume:.6g}", knee,
                       f"{s.wall_s:.1f}", f"{s.evals_per_s:.1f}", str(s.out))
     Console(width=160).print(table)
