@@ -59,14 +59,20 @@ class Workspace(NamedTuple):
     violation: np.ndarray
 
 
-def make_workspace(tables: ControllerTables) -> Workspace:
-    """Allocate the scratch buffers for ``tables`` (one per thread or loop that steps)."""
+@njit(cache=True)
+def new_workspace(tables):  # pragma: no cover - compiled
+    """Allocate the scratch buffers for ``tables`` inside compiled code (one per loop)."""
     n_p, p = tables.gamma.shape
     m = tables.factor.shape[0]
     n_u = tables.inputs.shape[0]
     return Workspace(
         np.zeros((n_p, p)), np.zeros((n_p, m)), np.zeros(n_u), np.zeros(n_u), np.zeros(n_u)
     )
+
+
+def make_workspace(tables: ControllerTables) -> Workspace:
+    """Allocate the scratch buffers for ``tables`` (one per thread or loop that steps)."""
+    return Workspace(*new_workspace(tables))
 
 
 @njit(cache=True)

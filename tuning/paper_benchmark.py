@@ -22,7 +22,7 @@ from numba import njit, prange
 
 from mptsc.fit import fit_percent
 from mptsc.inputs import equidistant_inputs
-from mptsc.kernel import ControllerTables, Workspace, select_index
+from mptsc.kernel import ControllerTables, new_workspace, select_index
 from mptsc.lqr import lqr_gain
 from mptsc.prediction import prediction_matrices
 from plant_models.linear_benchmark import benchmark_plant, euler_step_matrices
@@ -252,21 +252,11 @@ def build_tables(params: MptscParams, n_inputs: int) -> ControllerTables:
 
 
 @njit(cache=True)
-def _new_workspace(tables):  # pragma: no cover - compiled
-    n_p, p = tables.gamma.shape
-    m = tables.factor.shape[0]
-    n_u = tables.inputs.shape[0]
-    return Workspace(
-        np.zeros((n_p, p)), np.zeros((n_p, m)), np.zeros(n_u), np.zeros(n_u), np.zeros(n_u)
-    )
-
-
-@njit(cache=True)
 def _mptsc_loop(tables, F, G, refs, x_out, idx_out):  # pragma: no cover - compiled
     """MPTSC on the Euler plant from x0 = 0: fills x_out (N+1, p) and idx_out (N+1,) int64."""
     p = F.shape[0]
     n = refs.shape[0] - 1
-    work = _new_workspace(tables)
+    work = new_workspace(tables)
     x = np.zeros(p)
     x_new = np.zeros(p)
     x_f = np.zeros(p)
