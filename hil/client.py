@@ -384,8 +384,10 @@ class BenchClient:
                 if ident is not None:
                     break
         if ident != (self.config_hash, self.dbc_hash):
-            raise HashMismatch(f"bench IDENT after TAKE: {ident}, host expects "
-                               f"(0x{self.config_hash:08X}, 0x{self.dbc_hash:08X})")
+            got = "no confirmed IDENT" if ident is None else f"config hash 0x{ident[0]:08X}, DBC hash 0x{ident[1]:08X}"
+            self.release()
+            raise HashMismatch(f"bench 0x{self.codec.base_id:03X} IDENT after TAKE: {got}; host expects "
+                               f"config hash 0x{self.config_hash:08X}, DBC hash 0x{self.dbc_hash:08X}")
 
     def write_params(self, params: BenchParams) -> BenchParams:
         """Write the six parameters (float32) and verify every PARAM_ACK echo; returns the
@@ -443,13 +445,29 @@ class BenchClient:
         """ABORT the running experiment (safe state on the bench)."""
         self._command(Offset.ABORT, reason=0)
 
-    def wait_result(self, timeout_s: float) -> tuple[int, int, int]:
-        """Wait for the first RESULT of our session (unconfirmed); raises BenchTimeout/BenchReset."""
-        deadline = self.clock() + timeout_s
+    def wait_result(self, timeout_s: float, poll_after_s: float | None = None) -> tuple[int, int, int]:
+        """Wait for the first RESULT of our session (unconfirmed); raises BenchTimeout/BenchReset.
+
+        A lost RESULT is asked for again (UPLOAD_REQUEST with mask 0, answered with RESULT +
+        UPLOAD_INFO once the bench is UPLOADING) every ``reply_timeout_s`` after
+        *poll_after_s* [s] (the expected run time), or as soon as a confirmed heartbeat shows
+        the bench no longer RUNNING.
+        """
+        t0 = self.clock()
+        deadline = t0 + timeout_s
+        next_poll = t0 + (timeout_s if poll_after_s is None else poll_after_s)
         while not self._results:
-            if self.clock() >= deadline:
+            now = self.clock()
+            if now >= deadline:
                 raise BenchTimeout(f"no RESULT within {timeout_s:g} s")
-            self.pump(0.02)
+            hb = self._hb_confirmed
+            if hb is not None and hb[0] == BenchState.UPLOADING and hb[3] == self.session_id:
+                next_poll = min(next_poll, now)
+            if now >= next_poll:
+                self.send([self.codec.encode(Offset.UPLOAD_REQUEST, session_id=self.session_id,
+                                             base_block=0, block_mask=0)])
+                next_poll = now + self.reply_timeout_s
+            self.pump(min(0.02, max(min(deadline, next_poll) - now, 0.0)))
             self.check_reset()
         return self._results[0]
 
@@ -461,7 +479,7 @@ class BenchClient:
                 return ResultInfo(Outcome(key[0]), Limit(key[1]), key[2])
         return None
 
-    def fetch(self, timeout_s: float = 30.0, **rx_kwargs: object) -> tuple[bytes, int, ResultInfo]:
+    def fetch(self, total_timeout_s: float = 30.0, **rx_kwargs: object) -> tuple[bytes, int, ResultInfo]:
         """Fetch and verify the record; returns (record bytes, n_samples, confirmed RESULT).
 
         Raises:
@@ -469,12 +487,12 @@ class BenchClient:
         """
         rx = UploadReceiver(self.codec, self.session_id, **rx_kwargs)  # type: ignore[arg-type]
         self._rx = rx
-        deadline = self.clock() + timeout_s
+        deadline = self.clock() + total_timeout_s
         try:
             self.send(rx.start(self.clock()))
             while not (rx.done or rx.failed):
                 if self.clock() > deadline:
-                    raise BenchTimeout(f"upload not finished after {timeout_s:g} s ({rx.stats})")
+                    raise BenchTimeout(f"upload not finished after {total_timeout_s:g} s ({rx.stats})")
                 self.pump(min(0.01, rx.timeout_s / 4))
                 self.send(rx.poll(self.clock()))
                 self.check_reset()

@@ -78,7 +78,7 @@ def run_experiment(
         except BenchRefused as exc:
             if exc.code not in _REWRITE_CODES or attempt == max_rewrites:
                 raise
-    client.wait_result(result_timeout_s)
+    client.wait_result(result_timeout_s, poll_after_s=expected_samples / SAMPLE_RATE_HZ + client.reply_timeout_s)
     t_run = time.perf_counter()
     record, n, res = client.fetch(upload_timeout_s, **(upload_kwargs or {}))
     t_up = time.perf_counter()
