@@ -107,6 +107,10 @@ def prepare_run_dir(out: Path, cfg: TuneConfig, resume: bool, force: bool) -> No
             if stored is not None and stored != digest:
                 raise RunDirError(f"--resume: {out} was started with a different config (hash {stored[:12]})")
             if stored is None:
+                if {p.name for p in out.iterdir()} <= {"config.toml"}:  # killed while creating it
+                    (out / "config.toml").write_text(text, encoding="utf-8")
+                    (out / "config.sha256").write_text(digest + "\n", encoding="utf-8")
+                    return
                 raise RunDirError(f"--resume: {out} is not a run directory")
             return
         if not force:

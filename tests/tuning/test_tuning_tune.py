@@ -108,3 +108,25 @@ def test_sigkill_and_resume_gives_the_same_front(tmp_path, hold):
     rows_ref, rows_res = rows_of(tmp_path / "ref"), rows_of(out)
     assert rows_res == rows_ref  # every evaluation once, none lost, same values
     assert n_before < len(rows_res)
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("delay", [1.3, 2.1])
+def test_sigkill_at_an_arbitrary_moment_and_resume(tmp_path, delay):
+    overrides = {"algorithm.pop_size": 8, "algorithm.n_gen": 6, "parallel.chunk_size": 2,
+                 "parallel.backend": "serial", "robustness.enabled": False}
+    cfg = write_config(tmp_path / "c.toml", **overrides)
+    ref = _start(cfg, tmp_path / "ref")
+    assert ref.wait(timeout=300) == 0, ref.stderr.read()
+    out = tmp_path / "killed"
+    proc = _start(cfg, out)
+    time.sleep(delay)
+    os.kill(proc.pid, signal.SIGKILL)
+    proc.wait()
+    for _ in range(3):  # resume until done (the first resume may itself have nothing left to do)
+        resumed = _start(cfg, out) if out.exists() else _start(cfg, out)
+        assert resumed.wait(timeout=300) == 0, resumed.stderr.read()
+        if (out / "summary.json").exists():
+            break
+    assert rows_of(out) == rows_of(tmp_path / "ref")
+    assert _front_key(out)[0] == _front_key(tmp_path / "ref")[0]
