@@ -54,7 +54,7 @@ class Journal:
         self.run_dir.mkdir(parents=True, exist_ok=True)
         (self.run_dir / "experiments").mkdir(exist_ok=True)
         self.path = self.run_dir / "experiments.sqlite"
-        self.con = sqlite3.connect(self.path, timeout=60.0, isolation_level=None)
+        self.con = sqlite3.connect(self.path, timeout=60.0, isolation_level=None, check_same_thread=False)
         self.con.execute("PRAGMA journal_mode=WAL")
         self.con.execute("PRAGMA busy_timeout=60000")
         self.con.execute(

@@ -61,3 +61,13 @@ def emulated_bench(
 BAD = {"q11": 100.0, "q22": 1e-8, "zeta": 1.0, "lambda": 1.0, "t_p": 0.0005}
 #: settings under which BAD hits the current limit and GOOD does not
 STRICT = BenchSettings(sensor_noise=False, current_limit_A=2.0)
+
+
+def noise_free_valve(tmp_path: Path) -> Path:
+    """A copy of the default valve config with the sensor noise switched off."""
+    text = (REPO / "configs" / "valve_4wrpeh6.toml").read_text(encoding="utf-8")
+    lines = [("noise_std_percent = 0.0" if ln.strip().startswith("noise_std_percent") else ln)
+             for ln in text.splitlines()]
+    out = tmp_path / "valve_noise_free.toml"
+    out.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    return out
