@@ -18,12 +18,14 @@ def non_dominated(F: np.ndarray) -> np.ndarray:
     n = F.shape[0]
     if n == 0:
         return np.zeros(0, dtype=np.int64)
-    keep = []
-    for i in range(n):
-        dominated = np.any(np.all(F <= F[i], axis=1) & np.any(F < F[i], axis=1))
-        if not dominated:
-            keep.append(i)
-    return np.array(keep, dtype=np.int64)
+    keep = np.ones(n, dtype=bool)
+    block = max(1, 2_000_000 // max(n * F.shape[1], 1))
+    for start in range(0, n, block):
+        rows = F[start : start + block, None, :]  # (b, 1, m)
+        weakly = np.all(F[None, :, :] <= rows, axis=2)  # j weakly dominates i
+        strictly = np.any(F[None, :, :] < rows, axis=2)
+        keep[start : start + block] = ~np.any(weakly & strictly, axis=1)
+    return np.flatnonzero(keep).astype(np.int64)
 
 
 def archive_front(F: np.ndarray, G: np.ndarray) -> np.ndarray:

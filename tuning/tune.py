@@ -129,6 +129,19 @@ def front_rows(store: Store, problem: TuningProblem):
     return [ids[i] for i in idx], P[idx], F[idx], G[idx], (ids, P, F, G)
 
 
+def _merge_front(old, new):
+    ids = list(old[0])
+    seen = set(ids)
+    add = [i for i, cid in enumerate(new[0]) if cid not in seen]
+    ids += [new[0][i] for i in add]
+    n_var, n_g = new[1].shape[1], new[3].shape[1]
+    P = np.vstack([np.reshape(old[1], (len(old[0]), n_var)), new[1][add]])
+    F = np.vstack([np.reshape(old[2], (len(old[0]), 3)), new[2][add]])
+    G = np.vstack([np.reshape(old[3], (len(old[0]), n_g)), new[3][add]])
+    idx = archive_front(F, G)
+    return [ids[i] for i in idx], P[idx], F[idx], G[idx]
+
+
 def write_front_csv(path: Path, problem: TuningProblem, ids, P, F, G) -> None:
     order = np.lexsort((F[:, 2], F[:, 1], F[:, 0])) if len(ids) else []
     tmp = path.with_suffix(".csv.tmp")
@@ -208,6 +221,7 @@ def run_tune(
     total = a.n_evals if a.n_evals is not None else a.n_gen * a.pop_size
     progress = Progress(quiet, total, cfg.run.name)
     t_start = time.perf_counter()
+    f_ids, f_P, f_F, f_G, _ = front_rows(store, problem)
     eval_total = 0.0
     n_new = 0
     hv = 0.0
@@ -250,7 +264,11 @@ def run_tune(
             algorithm.tell(infills=pop)
             save_checkpoint(out, {"algorithm": algorithm, "next_gen": gen + 1})
             _test_hold("gen", gen)
-            f_ids, f_P, f_F, f_G, _ = front_rows(store, problem)
+            # archive front, incrementally: front(all) = front(previous front + this generation)
+            f_ids, f_P, f_F, f_G = _merge_front(
+                (f_ids, f_P, f_F, f_G),
+                ([c.id for c in cands], np.array([[c.params[n] for n in problem.names] for c in cands]), F, G),
+            )
             write_front_csv(out / "front.csv", problem, f_ids, f_P, f_F, f_G)
             hv = hypervolume(f_F, ref)
             n_done = store.count()
