@@ -1,0 +1,108 @@
+"""``mptsc bench serve|status|tune``: the emulated test bench, benches on a bus, HIL campaigns.
+
+* ``serve`` - a CAN node that behaves like a real bench: the MPTSC at 10 kHz on the simulated
+  valve, safety limits, watchdog, upload (``configs/bench_emulator.toml``).
+* ``status`` - lists the benches heard on a bus: state, last error, boot counter, session
+  owner, heartbeat period, configuration and DBC hashes.
+* ``tune`` - a HIL tuning campaign (``configs/hil_vcan.toml``): the NSGA-II tuner, store and
+  resume of ``mptsc tune`` with the candidates run on the campaign's benches.
+
+Bus options follow python-can's command-line tools (``can.cli.add_bus_arguments``:
+``-i/--interface``, ``-c/--channel``, ``-b/--bitrate``, ``--bus-kwargs`` ...).
+"""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+DEFAULT_EMULATOR_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "bench_emulator.toml"
+
+
+def _base_id(text: str) -> int:
+    try:
+        return int(text, 0)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected an integer like 0x100, got {text!r}") from None
+
+
+def _add_bus_args(p: argparse.ArgumentParser) -> None:
+    import can.cli  # python-can's own option set (light import: no interface is loaded)
+
+    can.cli.add_bus_arguments(p)
+
+
+def _open_bus(args: argparse.Namespace):
+    import can
+
+    cfg = {k: getattr(args, k) for k in ("interface", "channel", "bitrate", "fd", "data_bitrate", "timing")
+           if hasattr(args, k)}
+    cfg.update(getattr(args, "bus_kwargs", {}) or {})
+    if "interface" not in cfg:
+        raise ValueError("--interface is required (e.g. --interface socketcan --channel vcan0)")
+    try:
+        return can.Bus(**cfg)
+    except Exception as exc:  # noqa: BLE001 - python-can raises many types
+        raise ValueError(f"cannot open CAN bus {cfg}: {type(exc).__name__}: {exc}") from None
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser("bench", help="bench emulator, benches on a bus, HIL tuning campaigns",
+                              description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = p.add_subparsers(dest="bench_command", metavar="ACTION", required=True)
+
+    s = sub.add_parser("serve", help="run the emulated bench on a CAN bus")
+    _add_bus_args(s)
+    s.add_argument("--config", default=str(DEFAULT_EMULATOR_CONFIG), metavar="FILE",
+                   help="emulator config (default configs/bench_emulator.toml)")
+    s.add_argument("--base-id", type=_base_id, help="CAN id of offset 0, multiple of 0x20 (default from the config)")
+    s.add_argument("--realtime", action="store_true", default=None, help="pace the loop to wall-clock time")
+    s.add_argument("--boot-counter", type=int, help="boot counter to report (default from the config)")
+    s.add_argument("--boot-file", metavar="FILE", help="keep the boot counter in FILE, +1 per start")
+    s.add_argument("--duration", type=float, help="stop after this many seconds (default: until SIGINT/SIGTERM)")
+    s.set_defaults(func=run_serve)
+
+    st = sub.add_parser("status", help="list the benches on a bus")
+    _add_bus_args(st)
+    st.add_argument("--listen", type=float, default=0.5, help="listening time in s (default 0.5)")
+    st.set_defaults(func=run_status)
+
+    t = sub.add_parser("tune", help="HIL tuning campaign over the benches of a campaign config")
+    t.add_argument("config", metavar="CAMPAIGN", help="campaign config, e.g. configs/hil_vcan.toml")
+    t.add_argument("--out", help="run directory (default runs/NAME)")
+    t.add_argument("--resume", action="store_true", help="continue an interrupted campaign")
+    t.add_argument("--force", action="store_true", help="overwrite an existing run directory")
+    t.add_argument("--quiet", action="store_true", help="no progress bar")
+    t.set_defaults(func=run_tune)
+
+
+def run_serve(args: argparse.Namespace) -> int:
+    from hil.serve import build_endpoint, next_boot_counter, serve
+
+    boot = args.boot_counter
+    if args.boot_file:
+        boot = next_boot_counter(args.boot_file)
+    bus = _open_bus(args)
+    try:
+        ep, _ = build_endpoint(bus, args.config, base_id=args.base_id, realtime=args.realtime, boot_counter=boot)
+        return serve(bus, ep, duration_s=args.duration)
+    finally:
+        bus.shutdown()
+
+
+def run_status(args: argparse.Namespace) -> int:
+    from hil.status import format_table, scan
+
+    bus = _open_bus(args)
+    try:
+        benches = scan(bus, args.listen)
+        print(format_table(benches, bus.channel_info))
+    finally:
+        bus.shutdown()
+    return 0
+
+
+def run_tune(args: argparse.Namespace) -> int:
+    from hil.campaign import run_campaign_cli
+
+    return run_campaign_cli(args)
