@@ -15,6 +15,7 @@ from __future__ import annotations
 import contextlib
 import io
 import logging
+import math
 import os
 import time
 from typing import Callable, Sequence
@@ -54,6 +55,16 @@ def evaluate_chunk(cfg, key: str, candidates: list[Candidate], which: str, pert)
 
 def chunks(candidates: Sequence, size: int) -> list[list]:
     return [list(candidates[i : i + size]) for i in range(0, len(candidates), size)]
+
+
+def balanced_chunk(n: int, chunk_size: int, workers: int) -> int:
+    """Chunk length <= chunk_size giving a number of chunks that is a multiple of ``workers``
+    (so no worker gets one chunk more than the others; results never depend on it)."""
+    if n <= 0:
+        return max(chunk_size, 1)
+    n_chunks = max(math.ceil(n / chunk_size), 1)
+    n_chunks = math.ceil(n_chunks / workers) * workers
+    return max(1, math.ceil(n / n_chunks))
 
 
 OnChunk = Callable[[list[int], EvaluationResult], None]
@@ -187,7 +198,7 @@ class RayEvaluator:
         from ray.exceptions import RayError
 
         fn = _remote()
-        parts = chunks(list(range(len(candidates))), self.chunk_size)
+        parts = chunks(list(range(len(candidates))), balanced_chunk(len(candidates), self.chunk_size, self.workers))
         pending = {}
         attempts = {}
         for part in parts:

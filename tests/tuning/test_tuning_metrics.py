@@ -75,3 +75,12 @@ def test_evaluator_penalises_a_diverging_candidate():
     assert res.statuses[1] is Status.CANDIDATE_FAULT
     assert np.all(np.isfinite(res.F)) and np.all(np.isfinite(res.G))
     assert np.all(res.G[1] > 0)
+
+
+def test_balanced_chunks_give_every_worker_the_same_number():
+    from tuning.parallel import balanced_chunk, chunks
+
+    for n, size, workers in [(48, 10, 2), (40, 10, 2), (7, 3, 2), (1, 8, 2), (100, 8, 3)]:
+        parts = chunks(list(range(n)), balanced_chunk(n, size, workers))
+        assert sum(len(p) for p in parts) == n and max(len(p) for p in parts) <= size
+        assert len(parts) % workers == 0 or len(parts) < workers or n < workers * 2
