@@ -4,7 +4,8 @@
   sensor is noisy; part of the configuration hash.
 * :class:`EmulatorConfig` - ``configs/bench_emulator.toml``: ``[bench]`` with the tuning
   config whose plant/model/controller/observer/scenarios the emulator runs, the settings
-  above and run-time options (base id, slice length, realtime pacing) that are not hashed.
+  above and run-time options (base id, slice length, realtime pacing) that are not hashed;
+  a campaign config can serve as emulator config too (:func:`load_emulator_config`).
 * :func:`config_hash` - the IDENT ``config_hash``: the first 4 bytes (big-endian uint32) of
   SHA-256 over the canonical JSON (sorted keys, no whitespace) of the protocol version, the
   resolved controller configuration (:func:`hil.sim_adapter.canonical_controller_dict`, file
@@ -66,12 +67,19 @@ class EmulatorConfig(_Strict):
     boot_counter: int = Field(default=1, ge=0, le=0xFFFF)
 
 
-def load_emulator_config(path: str | Path) -> tuple[EmulatorConfig, Path]:
-    """Read ``[bench]`` of *path*; returns the config and the resolved tuning-config path.
+def load_emulator_config(path: str | Path) -> tuple[EmulatorConfig, object]:
+    """Read an emulator config; returns it with the validated tuning config it runs.
+
+    *path* is either an emulator config (``[bench]`` with ``tuning_config``) or a campaign
+    config (``[hil]``, see :mod:`hil.campaign_config`): then the emulator runs the campaign's
+    own controller configuration with its ``[hil.bench_settings]`` - host and bench hash the
+    same file.
 
     Raises:
         ValueError: missing file, bad TOML or field (message names the field).
     """
+    from hil.sim_adapter import load_tuning_config
+
     p = Path(path)
     if not p.is_file():
         raise ValueError(f"bench config: file not found: {p}")
@@ -79,8 +87,14 @@ def load_emulator_config(path: str | Path) -> tuple[EmulatorConfig, Path]:
         data = tomllib.loads(p.read_text(encoding="utf-8"))
     except tomllib.TOMLDecodeError as exc:
         raise ValueError(f"bench config: {p} is not valid TOML: {exc}") from None
+    if "bench" not in data and "hil" in data:
+        from hil.campaign_config import parse_campaign
+
+        tcfg, hil = parse_campaign(data, p.parent)
+        return EmulatorConfig(tuning_config=str(p.resolve()), settings=hil.bench_settings,
+                              base_id=hil.benches[0].base_id), tcfg
     if "bench" not in data:
-        raise ValueError(f"bench config: {p} has no [bench] table")
+        raise ValueError(f"bench config: {p} has neither [bench] nor [hil]")
     try:
         cfg = EmulatorConfig.model_validate(data["bench"])
     except ValidationError as exc:
@@ -92,7 +106,7 @@ def load_emulator_config(path: str | Path) -> tuple[EmulatorConfig, Path]:
         tpath = (p.parent / tpath) if (p.parent / tpath).exists() else tpath
     if not tpath.is_file():
         raise ValueError(f"bench.tuning_config: file not found: {cfg.tuning_config}")
-    return cfg, tpath.resolve()
+    return cfg, load_tuning_config(tpath.resolve())
 
 
 def canonical_json(obj: object) -> str:

@@ -46,21 +46,34 @@ class HilEvaluator:
         pool: benches (``names``, ``preflight()``, ``run(jobs, on_done)``, ``close()``).
         settings: the benches' limits (screening uses the same).
         screen: simulate every candidate first (SCREENED_OUT ones never reach a bench).
-        journal: where screening decisions are recorded (None: not recorded).
+        journal: where screening decisions are recorded (None: not recorded); or
+        run_dir: open the journal there on first use (no file is created before).
+        on_first_run: called once before the first experiment (e.g. to start frame logging).
     """
 
     def __init__(self, sim: SimModel, pool: Any, *, settings: BenchSettings, screen: bool = True,
-                 journal: Journal | None = None) -> None:
+                 journal: Journal | None = None, run_dir: Any = None,
+                 on_first_run: Callable[[], None] | None = None) -> None:
         self.sim = sim
         self.cfg = sim.cfg
         self.pool = pool
         self.settings = settings
         self.screen = screen
-        self.journal = journal
+        self._journal = journal
+        self.run_dir = run_dir
+        self.on_first_run = on_first_run
+        self._started = False
         self.workers = len(pool.names)
         self.preflight_info: list[dict[str, Any]] | None = None
         self.screened_out = 0
         self.attempt_log: list[tuple[str, str, str]] = []
+
+    @property
+    def journal(self) -> Journal | None:
+        """The journal (opened on first use when given a run directory)."""
+        if self._journal is None and self.run_dir is not None:
+            self._journal = Journal(self.run_dir)
+        return self._journal
 
     def preflight(self) -> list[dict[str, Any]]:
         """Pre-flight all benches now (done automatically before the first experiment)."""
@@ -87,8 +100,9 @@ class HilEvaluator:
     def close(self) -> None:
         """Close the benches' runners and the journal."""
         self.pool.close()
-        if self.journal is not None:
-            self.journal.close()
+        if self._journal is not None:
+            self._journal.close()
+            self._journal = None
 
     # ------------------------------------------------------------------ internals
     def _screen(self, cand: Candidate, scen: list, index_of: list[int]) -> str | None:
@@ -101,6 +115,10 @@ class HilEvaluator:
         return None
 
     def _evaluate(self, cands: list[Candidate], scen: list, on_chunk: OnChunk | None) -> EvaluationResult:
+        if not self._started and cands:
+            self._started = True
+            if self.on_first_run is not None:
+                self.on_first_run()
         n = len(cands)
         table_ids = [self.sim.scenario_id(sc) for sc in scen]
         index_of = list(range(len(scen)))

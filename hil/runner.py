@@ -125,11 +125,19 @@ class BenchRunner:
             lease_s=self.policy.lease_s, reply_timeout_s=self.policy.reply_timeout_s,
             max_resends=self.policy.max_resends,
         )
-        self.journal = Journal(run_dir) if run_dir is not None else None
+        self.run_dir = None if run_dir is None else Path(run_dir)
+        self._journal: Journal | None = None
         self._mem_attempts: dict[tuple[str, int], int] = {}
         self.experiments_run = 0
 
     # ------------------------------------------------------------------ helpers
+    @property
+    def journal(self) -> Journal | None:
+        """The run's journal, opened on first use (creating no file before an experiment)."""
+        if self._journal is None and self.run_dir is not None:
+            self._journal = Journal(self.run_dir)
+        return self._journal
+
     def preflight(self) -> dict[str, Any]:
         """Bench reachable, IDLE, free and hashes equal (else HilError) -> info dict."""
         info = self.client.preflight(self.policy.preflight_timeout_s)
@@ -245,7 +253,8 @@ class BenchRunner:
                 self.client.release()
         except (HilError, can.CanError):
             pass
-        if self.journal is not None:
-            self.journal.close()
+        if self._journal is not None:
+            self._journal.close()
+            self._journal = None
         if self._own_bus:
             self.bus.shutdown()

@@ -14,7 +14,6 @@ from hil.bench import BenchEndpoint
 from hil.bench_config import EmulatorConfig, config_hash, load_emulator_config
 from hil.emulator import make_engine
 from hil.protocol import Codec, dbc_hash
-from hil.sim_adapter import load_tuning_config
 
 
 def next_boot_counter(path: str | Path) -> int:
@@ -34,8 +33,7 @@ def next_boot_counter(path: str | Path) -> int:
 def build_endpoint(bus: can.BusABC, cfg_path: str | Path, *, base_id: int | None = None,
                    realtime: bool | None = None, boot_counter: int | None = None) -> tuple[BenchEndpoint, EmulatorConfig]:
     """Endpoint + engine from an emulator config file (CLI overrides applied)."""
-    ecfg, tpath = load_emulator_config(cfg_path)
-    tcfg = load_tuning_config(tpath)
+    ecfg, tcfg = load_emulator_config(cfg_path)
     engine = make_engine(tcfg, ecfg.settings, safe_settle_s=ecfg.safe_settle_ms / 1000.0)
     Codec(base_id if base_id is not None else ecfg.base_id)  # validates the base id
     ep = BenchEndpoint(

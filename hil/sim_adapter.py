@@ -12,7 +12,8 @@ What ``hil`` needs from the tuning side:
 * :func:`scenario_metrics` / :func:`result_from_metrics` - objectives and constraints with the
   SAME metric code as the simulation evaluator (:mod:`tuning.metrics`).
 * re-exports of tuning's ``Status``, ``Candidate``, ``EvaluationResult``,
-  ``InfrastructureError`` and ``load_config``.
+  ``InfrastructureError``, ``load_config``; :func:`run_tuning` (tuning's ask/tell driver with
+  its store, checkpoints and resume) and :func:`start_ray` / :func:`stop_ray`.
 """
 
 from __future__ import annotations
@@ -280,3 +281,38 @@ def screen_trace(trace: dict[str, Any], position_limit: float, current_limit: fl
         k = int(np.argmax(np.abs(i) > current_limit))
         return f"simulated |i_coil| {abs(i[k]):.3f} A > {current_limit:g} A at sample {k}"
     return None
+
+
+def run_tuning(cfg: TuneConfig, out: Path, evaluator: Any, *, resume: bool, force: bool, quiet: bool) -> Any:
+    """``tuning.tune.run_tune`` with *evaluator* (anything with ``run(cands, which, pert, on_chunk)``)."""
+    from tuning.tune import run_tune
+
+    return run_tune(cfg, out, resume=resume, force=force, quiet=quiet, evaluator=evaluator)
+
+
+def prepare_run_dir_check(out: Path, cfg: TuneConfig, resume: bool, force: bool) -> None:
+    """Refuse an existing run directory without --resume/--force (as ``mptsc tune`` does),
+    before any bench is contacted."""
+    if out.exists() and any(out.iterdir()) and not (resume or force):
+        raise ConfigError(f"{out} exists; use --resume to continue it or --force to overwrite it")
+
+
+def start_ray(workers: int, address: str = "") -> bool:
+    """tuning's private local ray start (or join *address*); True if started here."""
+    from tuning.parallel import start_ray as _start
+
+    return _start(workers, address, quiet=True)
+
+
+def stop_ray() -> None:
+    """Stop ray if this process started it."""
+    from tuning.parallel import stop_ray as _stop
+
+    _stop()
+
+
+def print_summary(summaries: list) -> None:
+    """tuning's summary table of finished runs."""
+    from mptsc.cli.tune import print_summary as _print
+
+    _print(summaries)

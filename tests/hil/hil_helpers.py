@@ -71,3 +71,29 @@ def noise_free_valve(tmp_path: Path) -> Path:
     out = tmp_path / "valve_noise_free.toml"
     out.write_text("\n".join(lines) + "\n", encoding="utf-8")
     return out
+
+
+def write_campaign(tmp_path: Path, benches: list[dict], *, backend: str = "threads", pop: int = 4, n_gen: int = 2,
+                   retry: dict | None = None, settings: dict | None = None, name: str = "camp") -> Path:
+    """A campaign TOML (short scenarios, small budget) with the given [[hil.benches]]."""
+    from tuning.config import resolved_toml
+
+    cfg = short_config(**{"algorithm.pop_size": pop, "algorithm.n_gen": n_gen, "run.name": name})
+    st = {"sensor_noise": False, **(settings or {})}
+    rt = {"reply_timeout_s": 0.25, **(retry or {})}
+
+    def val(v: object) -> str:
+        if isinstance(v, bool):
+            return str(v).lower()
+        if isinstance(v, str):
+            return f'"{v}"'
+        return repr(v)
+
+    parts = [resolved_toml(cfg), f'[hil]\nbackend = "{backend}"\nscreen = true\nlog_frames = true\n',
+             "[hil.bench_settings]\n" + "\n".join(f"{k} = {val(v)}" for k, v in st.items()) + "\n",
+             "[hil.retry]\n" + "\n".join(f"{k} = {val(v)}" for k, v in rt.items()) + "\n"]
+    for b in benches:
+        parts.append("[[hil.benches]]\n" + "\n".join(f"{k} = {val(v)}" for k, v in b.items()) + "\n")
+    path = tmp_path / f"{name}.toml"
+    path.write_text("\n".join(parts), encoding="utf-8")
+    return path

@@ -40,13 +40,14 @@ def write_emulator_config(tmp_path: Path, base_id: int = 0x100, **settings: obje
 
 
 def host_hash(emu_cfg: Path) -> int:
-    ecfg, tpath = load_emulator_config(emu_cfg)
-    return config_hash(load_config(tpath), ecfg.settings)
+    ecfg, tcfg = load_emulator_config(emu_cfg)
+    return config_hash(tcfg, ecfg.settings)
 
 
 def test_shipped_emulator_config_loads() -> None:
-    ecfg, tpath = load_emulator_config(REPO / "configs" / "bench_emulator.toml")
-    assert tpath.name == "valve_sim.toml" and ecfg.base_id == 0x100
+    ecfg, tcfg = load_emulator_config(REPO / "configs" / "bench_emulator.toml")
+    assert Path(ecfg.tuning_config).name == "valve_sim.toml" and ecfg.base_id == 0x100
+    assert tcfg.run.name == "valve_sim"
     assert not ecfg.realtime and ecfg.settings.sensor_noise
 
 
