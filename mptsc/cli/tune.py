@@ -20,7 +20,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("configs", nargs="*", metavar="CONFIG",
                    help=f"tuning config(s) (default: {DEFAULT_CONFIG.relative_to(DEFAULT_CONFIG.parents[1])})")
     p.add_argument("--out", help="run directory (one config) or parent of the run directories (batch); default runs/NAME")
-    p.add_argument("--resume", action="store_true", help="continue an interrupted run in its directory")
+    p.add_argument("--resume", action="store_true",
+                   help="continue an interrupted run in its directory (loads its checkpoint.pkl, a pickle: "
+                        "resume only run directories this tool wrote)")
     p.add_argument("--force", action="store_true", help="overwrite an existing run directory")
     p.add_argument("--workers", type=int, help="parallel workers (local ray CPUs); default from the config")
     p.add_argument("--chunk-size", type=int, help="candidates per compiled call / ray task")
