@@ -84,3 +84,57 @@ def test_hundreds_of_experiments_through_faulty_bus(bus_factory, seed: int) -> N
     finally:
         host_bus.shutdown()
         bench_bus.shutdown()
+
+
+class BusOffBus(can.BusABC):
+    """Wrapper whose send raises CanOperationError ("bus off") for *off_s* seconds from the
+    *k0*-th send on (longer than send_all's 0.5 s back-pressure retry)."""
+
+    def __init__(self, inner: can.BusABC, k0: int, off_s: float) -> None:
+        self.inner, self.k0, self.off_s, self.k = inner, k0, off_s, 0
+        self.t_off: float | None = None
+        self.channel_info = f"busoff({inner.channel_info})"
+        super().__init__(channel=None)
+
+    def send(self, msg: can.Message, timeout: float | None = None) -> None:
+        import time
+
+        self.k += 1
+        if self.k == self.k0:
+            self.t_off = time.monotonic()
+        if self.t_off is not None and time.monotonic() - self.t_off < self.off_s:
+            raise can.CanOperationError("Transmit failed: bus off")
+        self.inner.send(msg, timeout)
+
+    def _recv_internal(self, timeout: float | None):
+        return self.inner.recv(timeout), False
+
+    def shutdown(self) -> None:
+        super().shutdown()
+        self.inner.shutdown()
+
+
+def test_host_bus_off_is_a_recorded_retry(bus_factory) -> None:
+    """The host controller goes bus-off mid-experiment (sends fail for a while): the attempt
+    is recorded TIMEOUT and repeated; the final measurement is verified."""
+    cfg = short_config()
+    sim = SimModel(cfg, sensor_noise=False)
+    ch = f"busoff-{uuid.uuid4().hex[:8]}"
+    bench_bus = bus_factory(interface="virtual", channel=ch)
+    host_bus = BusOffBus(bus_factory(interface="virtual", channel=ch), 10, 1.0)
+    try:
+        with emulated_bench(bench_bus, cfg, SETTINGS):
+            runner = BenchRunner("b", base_id=0x100, config_hash=config_hash(cfg, SETTINGS), bus=host_bus,
+                                 policy=RetryPolicy(reply_timeout_s=0.05, lease_s=0.3))
+            sc = sim.scenario_table()[0]
+            run = runner.run_scenario("g0-i0", GOOD, ScenarioJob(0, 0, sim.n_steps(sc), sc.duration_s))
+            assert run.status == "RETRIED"
+            assert run.attempts[0][1] == "TIMEOUT" and "bus off" in run.attempts[0][2]
+            p32 = params_of(GOOD, 0).as_float32()
+            tr = sim.simulate({"q11": p32.q11, "q22": p32.q22, "zeta": p32.zeta, "lambda": p32.lam,
+                               "t_p": p32.t_p}, sc)
+            assert encode_record(run.channels) == encode_record({k: tr[k] for k in ("x_ref", "x1", "u", "i_coil")})
+            runner.close()
+    finally:
+        bench_bus.shutdown()
+        host_bus.shutdown()
