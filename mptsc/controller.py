@@ -7,7 +7,7 @@ import numpy as np
 from mptsc.checks import finite_array, finite_scalar, psd_weight, state_space
 from mptsc.inputs import check_input_set
 from mptsc.kernel import (
-    ControllerTables,
+    assemble_tables,
     checked_feasible_costs,
     checked_select_index,
     entry_point,
@@ -106,28 +106,15 @@ class TrajectorySetController:
             raise ValueError(f"prediction: expected 'exact' or 'euler', got {prediction!r}")
 
         phi, gamma = prediction_matrices(A_arr, b, horizon, int(n_points), prediction)
-        factor = weight_factor(weight)
-        dt = horizon / n_points
-        bounded = np.flatnonzero(np.isfinite(lower) | np.isfinite(upper)).astype(np.int64)
         self.A = A_arr
         self.B = b
         self.Q = weight
         self.t_p = horizon
         self.n_points = int(n_points)
         self.prediction = prediction
-        self.tables = ControllerTables(
-            phi=phi,
-            gamma=gamma,
-            factor=factor,
-            gamma_f=np.ascontiguousarray(gamma @ factor.T),
-            inputs=input_set,
-            weights=dt * lam_val ** np.arange(1, n_points + 1, dtype=np.float64),
-            r=r_val,
-            zeta=zeta_val,
-            x_min=lower,
-            x_max=upper,
-            bounded=bounded,
-            reach=np.ascontiguousarray(np.max(np.abs(input_set)) * np.abs(gamma)),
+        self.tables = assemble_tables(
+            phi, gamma, weight_factor(weight), input_set, dt_j=horizon / n_points, lam=lam_val,
+            r=r_val, zeta=zeta_val, x_min=lower, x_max=upper,
         )
         self._work = make_workspace(self.tables)
         self._shape = (p,)

@@ -49,6 +49,42 @@ class ControllerTables(NamedTuple):
     reach: np.ndarray
 
 
+def assemble_tables(
+    phi: np.ndarray,
+    gamma: np.ndarray,
+    factor: np.ndarray,
+    inputs: np.ndarray,
+    *,
+    dt_j: float,
+    lam: float,
+    r: float,
+    zeta: float,
+    x_min: np.ndarray,
+    x_max: np.ndarray,
+) -> ControllerTables:
+    """The one place that derives the cost tables from prediction tables and weights.
+
+    phi (n_p, p, p), gamma (n_p, p), factor (m, p) with Q = factorᵀ factor (zero rows allowed,
+    so batches can share m), inputs (n_u,), dt_j = Δt_J in s, decay λ, bounds (p,). Arguments
+    are trusted (checked by the caller, e.g. :class:`mptsc.TrajectorySetController`).
+    """
+    n_p = gamma.shape[0]
+    return ControllerTables(
+        phi=np.ascontiguousarray(phi, dtype=np.float64),
+        gamma=np.ascontiguousarray(gamma, dtype=np.float64),
+        factor=np.ascontiguousarray(factor, dtype=np.float64),
+        gamma_f=np.ascontiguousarray(gamma @ factor.T),
+        inputs=np.ascontiguousarray(inputs, dtype=np.float64),
+        weights=dt_j * float(lam) ** np.arange(1, n_p + 1, dtype=np.float64),
+        r=float(r),
+        zeta=float(zeta),
+        x_min=np.ascontiguousarray(x_min, dtype=np.float64),
+        x_max=np.ascontiguousarray(x_max, dtype=np.float64),
+        bounded=np.flatnonzero(np.isfinite(x_min) | np.isfinite(x_max)).astype(np.int64),
+        reach=np.ascontiguousarray(np.max(np.abs(inputs)) * np.abs(gamma)),
+    )
+
+
 class Workspace(NamedTuple):
     """Scratch buffers of one step: b (n_p, p), z (n_p, m), square (n_u,), costs (n_u,), violation (n_u,)."""
 

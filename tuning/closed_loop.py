@@ -28,7 +28,7 @@ from numba import njit
 
 from plant_models.valve import valve_coil_current, valve_position, valve_step
 
-from mptsc.kernel import ControllerTables, Workspace, select_index
+from mptsc.kernel import ControllerTables, assemble_tables, new_workspace, select_index
 from mptsc.prediction import prediction_matrices
 from tuning.pid import N_STATE as PID_STATES
 from tuning.pid import pid_step
@@ -94,65 +94,6 @@ def plant_aux(kind, params, state):  # pragma: no cover - compiled
     if kind == PLANT_VALVE:
         return valve_coil_current(state)
     return 0.0
-
-
-# ------------------------------------------------------------------------------ small expm
-
-
-@njit(cache=True)
-def _matmul(a, b):  # pragma: no cover - compiled
-    n = a.shape[0]
-    out = np.zeros((n, n))
-    for i in range(n):
-        for k in range(n):
-            aik = a[i, k]
-            if aik != 0.0:
-                for j in range(n):
-                    out[i, j] += aik * b[k, j]
-    return out
-
-
-@njit(cache=True)
-def expm_small(m):  # pragma: no cover - compiled
-    """expm of a small dense matrix: scaling and squaring with a degree-20 Taylor series
-    (plain loops, no BLAS: scipy's expm is dominated by BLAS thread start-up on busy cores)."""
-    n = m.shape[0]
-    norm = 0.0
-    for i in range(n):
-        row = 0.0
-        for j in range(n):
-            row += abs(m[i, j])
-        norm = max(norm, row)
-    s = 0
-    if norm > 0.25:
-        s = int(math.ceil(math.log2(norm / 0.25)))
-    scaled = m / (2.0 ** s)
-    result = np.eye(n)
-    term = np.eye(n)
-    for k in range(1, 21):
-        term = _matmul(term, scaled) / k
-        result += term
-    for _ in range(s):
-        result = _matmul(result, result)
-    return result
-
-
-def prediction_tables(A: np.ndarray, b: np.ndarray, t_p: float, n_points: int, mode: str):
-    """(Φ (n_p, p, p), Γ (n_p, p)) as :func:`mptsc.prediction.prediction_matrices`, with the
-    BLAS-free :func:`expm_small` for the exact mode."""
-    if mode != "exact":
-        return prediction_matrices(A, b, t_p, n_points, mode)
-    p = A.shape[0]
-    aug = np.zeros((p + 1, p + 1))
-    aug[:p, :p] = A
-    aug[:p, p] = b
-    phi = np.empty((n_points, p, p))
-    gamma = np.empty((n_points, p))
-    for l in range(n_points):
-        e = expm_small(aug * (t_p * (l + 1) / n_points))
-        phi[l] = e[:p, :p]
-        gamma[l] = e[:p, p]
-    return phi, gamma
 
 
 # ------------------------------------------------------------------------------ the loop
@@ -252,7 +193,7 @@ def run_batch(
             phi[c], gamma[c], factor[c], gamma_f[c], inputs, weights[c], r, zeta[c],
             x_min, x_max, bounded, reach[c],
         )
-        work = make_workspace_nb(tables)
+        work = new_workspace(tables)
         for s in range(n_s):
             np.random.seed(seeds[c, s])
             pstate = np.zeros(PID_STATES)
@@ -264,14 +205,6 @@ def run_batch(
                 u_min, u_max, u0[s], dt, starts[s], targets[s], n_pre, n_steps[s], x_op, u_op,
                 y_out[c, s], x_out[c, s], u_out[c, s], xhat_out[c, s], aux_out[c, s],
             )
-
-
-@njit(cache=True)
-def make_workspace_nb(tables):  # pragma: no cover - compiled
-    n_p, p = tables.gamma.shape
-    m = tables.factor.shape[0]
-    n_u = tables.inputs.shape[0]
-    return Workspace(np.zeros((n_p, p)), np.zeros((n_p, m)), np.zeros(n_u), np.zeros(n_u), np.zeros(n_u))
 
 
 # ------------------------------------------------------------------------------ Python side
@@ -356,40 +289,43 @@ def make_setup(cfg, model_A, model_B, plant_kind, x_op=0.0, u_op=0.0) -> LoopSet
     )
 
 
+def candidate_tables(setup: LoopSetup, prm: dict) -> ControllerTables:
+    """The MPTSC tables of one candidate (q11, q22, zeta, lambda, t_p; natural units). The
+    weight factor keeps a row per active state (zero rows allowed) so a batch shares its shape."""
+    pc = setup.ctrl_A.shape[0]
+    phi, gamma = prediction_matrices(setup.ctrl_A, setup.ctrl_B, float(prm["t_p"]), setup.n_points,
+                                     setup.prediction)
+    q = setup.q_diag.copy()
+    q[0] = prm["q11"]
+    q[1] = prm["q22"]
+    factor = np.zeros((setup.active.size, pc))
+    for row, col in enumerate(setup.active):
+        factor[row, col] = math.sqrt(q[col])
+    return assemble_tables(phi, gamma, factor, setup.inputs, dt_j=float(prm["t_p"]) / setup.n_points,
+                           lam=float(prm["lambda"]), r=setup.r, zeta=float(prm["zeta"]),
+                           x_min=setup.x_min, x_max=setup.x_max)
+
+
 def stack_tables(setup: LoopSetup, params: list[dict]) -> dict:
     """Controller tables of each candidate (MPTSC params dicts q11,q22,zeta,lambda,t_p),
-    stacked along a leading candidate axis."""
+    stacked along a leading candidate axis (the PID baseline gets unused identity tables)."""
     n = len(params)
     pc = setup.ctrl_A.shape[0]
     n_p = setup.n_points
     m = setup.active.size
-    phi = np.zeros((n, n_p, pc, pc))
-    gamma = np.zeros((n, n_p, pc))
-    factor = np.zeros((n, m, pc))
-    gamma_f = np.zeros((n, n_p, m))
-    weights = np.zeros((n, n_p))
-    zeta = np.zeros(n)
-    reach = np.zeros((n, n_p, pc))
-    umax = float(np.max(np.abs(setup.inputs)))
+    out = dict(phi=np.zeros((n, n_p, pc, pc)), gamma=np.zeros((n, n_p, pc)),
+               factor=np.zeros((n, m, pc)), gamma_f=np.zeros((n, n_p, m)),
+               weights=np.zeros((n, n_p)), zeta=np.zeros(n), reach=np.zeros((n, n_p, pc)))
     for i, prm in enumerate(params):
         if setup.kind != "mptsc":
-            phi[i] = np.eye(pc)
+            out["phi"][i] = np.eye(pc)
             continue
-        ph, ga = prediction_tables(setup.ctrl_A, setup.ctrl_B, float(prm["t_p"]), n_p, setup.prediction)
-        q = setup.q_diag.copy()
-        q[0] = prm["q11"]
-        q[1] = prm["q22"]
-        for row, col in enumerate(setup.active):
-            factor[i, row, col] = math.sqrt(q[col])
-        phi[i] = ph
-        gamma[i] = ga
-        gamma_f[i] = ga @ factor[i].T
-        weights[i] = (prm["t_p"] / n_p) * float(prm["lambda"]) ** np.arange(1, n_p + 1, dtype=float)
-        zeta[i] = prm["zeta"]
-        reach[i] = umax * np.abs(ga)
-    bounded = np.flatnonzero(np.isfinite(setup.x_min) | np.isfinite(setup.x_max)).astype(np.int64)
-    return dict(phi=phi, gamma=gamma, factor=factor, gamma_f=gamma_f, weights=weights,
-                zeta=zeta, reach=reach, bounded=bounded)
+        tables = candidate_tables(setup, prm)
+        for name in ("phi", "gamma", "factor", "gamma_f", "weights", "reach"):
+            out[name][i] = getattr(tables, name)
+        out["zeta"][i] = tables.zeta
+    out["bounded"] = np.flatnonzero(np.isfinite(setup.x_min) | np.isfinite(setup.x_max)).astype(np.int64)
+    return out
 
 
 @dataclass

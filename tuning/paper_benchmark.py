@@ -22,7 +22,7 @@ from numba import njit, prange
 
 from mptsc.fit import fit_percent
 from mptsc.inputs import equidistant_inputs
-from mptsc.kernel import ControllerTables, new_workspace, select_index
+from mptsc.kernel import ControllerTables, assemble_tables, new_workspace, select_index
 from mptsc.lqr import lqr_gain
 from mptsc.prediction import prediction_matrices
 from plant_models.linear_benchmark import benchmark_plant, euler_step_matrices
@@ -229,23 +229,10 @@ def build_tables(params: MptscParams, n_inputs: int) -> ControllerTables:
         gamma = np.ascontiguousarray(gamma_all[sub - 1 :: sub])
     else:
         phi, gamma = prediction_matrices(A, B, params.t_p, n_p, "exact")
-    factor = np.ascontiguousarray(np.diag(np.sqrt(np.array(params.q, dtype=np.float64))))
+    factor = np.diag(np.sqrt(np.array(params.q, dtype=np.float64)))
     x_max = np.array(params.x_max, dtype=np.float64)
-    dt_j = params.t_p / n_p
-    return ControllerTables(
-        phi=phi,
-        gamma=gamma,
-        factor=factor,
-        gamma_f=np.ascontiguousarray(gamma @ factor.T),
-        inputs=inputs,
-        weights=dt_j * params.lam ** np.arange(1, n_p + 1, dtype=np.float64),
-        r=float(params.r),
-        zeta=float(params.zeta),
-        x_min=np.ascontiguousarray(-x_max),
-        x_max=x_max,
-        bounded=np.flatnonzero(np.isfinite(x_max)).astype(np.int64),
-        reach=np.ascontiguousarray(np.max(np.abs(inputs)) * np.abs(gamma)),
-    )
+    return assemble_tables(phi, gamma, factor, inputs, dt_j=params.t_p / n_p, lam=params.lam,
+                           r=params.r, zeta=params.zeta, x_min=-x_max, x_max=x_max)
 
 
 # ------------------------------------------------------------------------------- MPTSC loops
