@@ -232,12 +232,23 @@ class BenchEndpoint:
         self._result = None
         self.engine.discard()
 
+    def _arrival(self, msg: can.Message) -> float:
+        """When *msg* arrived, on :attr:`clock`: frames that queued up while the bench was
+        busy renew the lease as of their arrival, so a stall of the bench itself is never
+        taken for a silent host."""
+        now = self.clock()
+        if msg.timestamp:
+            age = time.time() - msg.timestamp
+            if 0.0 < age < 5.0:
+                return now - age
+        return now
+
     def handle(self, msg: can.Message) -> None:
         """Process one received frame (never raises for bad frames)."""
         fr = self._classify(msg)
         if fr is None:
             return
-        now = self.clock()
+        now = self._arrival(msg)
         self._check_lease(now)
         if self.state is BenchState.FAULT:
             if fr.offset is Offset.IDENT_REQUEST:

@@ -76,6 +76,20 @@ class ValveBenchEngine:
         self.final_state: np.ndarray | None = None
         self._n_experiments = 0
 
+    def warm_up(self) -> None:
+        """Run a few samples once so the compiled loop is loaded (numba) before the bench
+        serves: the first experiment then starts without a compile pause."""
+        if not self.table:
+            return
+        bp = BenchParams(1.0, 1e-6, 10.0, 0.9, 0.002, 0)
+        self.begin(bp)
+        self.advance(10 * self.dt)
+        self.abort()
+        self.discard()
+        self._n_experiments = 0
+        self.safe_trace = None
+        self.final_state = None
+
     def _next_seed(self, scenario) -> int:
         # a new noise stream per experiment (a real sensor never repeats its noise)
         self._n_experiments += 1
@@ -199,5 +213,7 @@ class ValveBenchEngine:
 
 def make_engine(tuning_cfg: object, settings: BenchSettings, *, safe_settle_s: float = 0.05) -> ValveBenchEngine:
     """Engine for a validated tuning config with the bench *settings*."""
-    return ValveBenchEngine(SimModel(tuning_cfg, sensor_noise=settings.sensor_noise), settings,
-                            safe_settle_s=safe_settle_s)
+    engine = ValveBenchEngine(SimModel(tuning_cfg, sensor_noise=settings.sensor_noise), settings,
+                              safe_settle_s=safe_settle_s)
+    engine.warm_up()
+    return engine

@@ -153,13 +153,15 @@ def test_serve_subprocess_status_and_experiment_on_vcan(vcan_channel, tmp_path: 
         assert out.returncode == 0, out.stderr
         assert "0x160" in out.stdout and "IDLE" in out.stdout and f"0x{host_hash(emu):08X}" in out.stdout
         host = bus_factory(interface="socketcan", channel=vcan_channel)
-        runner = BenchRunner("b", base_id=0x160, config_hash=host_hash(emu), bus=host,
-                             policy=RetryPolicy(reply_timeout_s=0.25 * SLACK))
-        assert runner.preflight()["boot_counter"] == 1
-        run = runner.run_scenario("g0-i0", GOOD, ScenarioJob(1, 1, 300, 0.03))
-        assert run.status == "COMPLETE" and len(run.channels["x1"]) == 300
-        runner.close()
-        host.shutdown()
+        try:
+            runner = BenchRunner("b", base_id=0x160, config_hash=host_hash(emu), bus=host,
+                                 policy=RetryPolicy(reply_timeout_s=0.25 * SLACK))
+            assert runner.preflight()["boot_counter"] == 1
+            run = runner.run_scenario("g0-i0", GOOD, ScenarioJob(1, 1, 300, 0.03))
+            assert run.status == "COMPLETE" and len(run.channels["x1"]) == 300, run.attempts
+            runner.close()
+        finally:
+            host.shutdown()
     finally:
         proc.terminate()
         rest = proc.communicate(timeout=30)[0]
