@@ -7,9 +7,13 @@ indicator (``HV``), with the edge cases a front of a few points brings.
 from __future__ import annotations
 
 import numpy as np
-from pymoo.indicators.hv import HV
 from pymoo.mcdm.high_tradeoff import HighTradeoffPoints
 from pymoo.mcdm.pseudo_weights import PseudoWeights
+
+from tuning.front import hypervolume, non_dominated
+
+__all__ = ["closest_to_ideal", "dominated_share", "dominates", "hypervolume", "knee_index",
+           "non_dominated_mask", "normalize", "weighted_index"]
 
 
 def _objectives(F: object) -> np.ndarray:
@@ -75,9 +79,9 @@ def dominates(a: np.ndarray, b: np.ndarray) -> np.ndarray:
 def non_dominated_mask(F: object) -> np.ndarray:
     """Boolean (n,): True where no other point of F dominates the point (duplicates all kept)."""
     array = np.asarray(F, dtype=float)
-    if array.shape[0] == 0:
-        return np.zeros(0, dtype=bool)
-    return ~dominates(array, array).any(axis=0)
+    mask = np.zeros(array.shape[0], dtype=bool)
+    mask[non_dominated(array)] = True
+    return mask
 
 
 def dominated_share(F_a: object, F_b: object) -> float:
@@ -85,12 +89,3 @@ def dominated_share(F_a: object, F_b: object) -> float:
     a = _objectives(F_a)
     b = _objectives(F_b)
     return float(dominates(b, a).any(axis=0).mean())
-
-
-def hypervolume(F: object, reference: object) -> float:
-    """Hypervolume (pymoo ``HV``) of F (n, m) against ``reference`` (m,); 0 for an empty F."""
-    ref = np.asarray(reference, dtype=float).reshape(-1)
-    array = np.asarray(F, dtype=float).reshape(-1, ref.size)
-    if array.shape[0] == 0:
-        return 0.0
-    return float(HV(ref_point=ref).do(array))

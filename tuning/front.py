@@ -45,13 +45,3 @@ def hypervolume(F_front: np.ndarray, ref: np.ndarray) -> float:
     if F.shape[0] == 0:
         return 0.0
     return float(HV(ref_point=np.asarray(ref, float))(F))
-
-
-def knee_point(F_front: np.ndarray, ref: np.ndarray) -> int:
-    """Index of the front member closest to the ideal point after normalising by ideal..ref."""
-    F = np.asarray(F_front, float)
-    if F.shape[0] == 0:
-        return -1
-    ideal = F.min(axis=0)
-    span = np.maximum(np.asarray(ref, float) - ideal, 1e-12)
-    return int(np.argmin(np.linalg.norm((F - ideal) / span, axis=1)))

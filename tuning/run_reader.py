@@ -15,7 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
-from tuning.decision import non_dominated_mask
+from tuning.front import archive_front
 from tuning.metrics import OBJECTIVE_NAMES
 
 
@@ -34,11 +34,7 @@ class Archive:
 
     def front_indices(self) -> np.ndarray:
         """Indices of the feasible non-dominated evaluations (as front.csv holds them)."""
-        feasible = np.all(self.G <= 0.0, axis=1) if self.G.shape[1] else np.ones(len(self.ids), bool)
-        candidates = np.flatnonzero(feasible & np.all(np.isfinite(self.F), axis=1))
-        if candidates.size == 0:
-            return candidates
-        return candidates[non_dominated_mask(self.F[candidates])]
+        return archive_front(self.F, self.G)
 
     def row(self, index: int) -> dict[str, object]:
         """One evaluation as a flat dict (id, variables, objectives, constraints, status)."""

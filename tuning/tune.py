@@ -30,7 +30,8 @@ from tuning.checkpoint import NAME as CHECKPOINT_NAME
 from tuning.checkpoint import load_checkpoint, save_checkpoint
 from tuning.config import TuneConfig, config_hash, resolved_toml
 from tuning.evaluator import Candidate, InfrastructureError  # noqa: F401 (re-export)
-from tuning.front import archive_front, hypervolume, knee_point
+from tuning.decision import knee_index
+from tuning.front import archive_front, hypervolume
 from tuning.metrics import OBJECTIVE_NAMES
 from tuning.problem import TuningProblem, load_seed_params
 from tuning.store import Store
@@ -282,7 +283,7 @@ def run_tune(
     f_ids, f_P, f_F, f_G, _ = front_rows(store, problem)
     knee = None
     if len(f_ids):
-        k = knee_point(f_F, ref)
+        k = knee_index(f_F)
         knee = {"id": f_ids[k], **{n: float(v) for n, v in zip(problem.names, f_P[k])},
                 **{n: float(v) for n, v in zip(OBJECTIVE_NAMES, f_F[k])}}
     summary = RunSummary(

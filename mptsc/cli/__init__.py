@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 from collections.abc import Sequence
@@ -45,8 +46,15 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+#: BLAS threads per process: every matrix here is tiny (p <= 6), and threaded BLAS on a busy
+#: machine costs milliseconds per call in thread start-up (set before numpy is imported).
+_SINGLE_THREADED_BLAS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point of the ``mptsc`` console script; returns the process exit code."""
+    for var in _SINGLE_THREADED_BLAS:
+        os.environ.setdefault(var, "1")
     parser = build_parser()
     args = parser.parse_args(argv)
     if getattr(args, "func", None) is None:
