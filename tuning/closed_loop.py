@@ -384,3 +384,31 @@ def simulate(
         y, x, u, xhat, aux, status,
     )
     return BatchResult(y=y, x=x, u=u, xhat=xhat, aux=aux, status=status, n_steps=n_steps, dt=dt)
+
+
+def controller_inputs(
+    setup: LoopSetup, xhat: np.ndarray, u: np.ndarray, u0: float, target: float, n_pre: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The (z, x_f) the MPTSC saw at each recorded sample of one run, rebuilt from the
+    recording exactly as :func:`_run_one` forms them; for the float32 export check.
+
+    Args: xhat (N, po) and u (N,) of one candidate and scenario (``BatchResult``), u0 the
+    input before the first sample, target the reference in position units, n_pre the pre-roll
+    samples (then the first sample is dropped: its previous input is not recorded).
+    Returns (z (n, pc), x_f (n, pc), sample indices (n,)); only for observer-fed MPTSC loops.
+    """
+    if setup.kind != "mptsc" or not setup.observer_on:
+        raise ValueError("controller: the export check needs an MPTSC loop with an observer")
+    pc = setup.eq1.shape[0]
+    pm = pc - 1 if setup.input_rate else pc
+    n = u.shape[0]
+    samples = np.arange(1 if n_pre > 0 else 0, n)
+    z = np.zeros((samples.size, pc))
+    z[:, :pm] = xhat[samples, :pm]
+    if setup.input_rate:
+        previous = np.concatenate([[u0], u[:-1]])[samples]
+        z[:, pm] = previous - setup.u_op
+        if xhat.shape[1] > pm:
+            z[:, pm] += xhat[samples, pm]
+    x_f = np.tile((target - setup.x_op) * setup.eq1, (samples.size, 1))
+    return z, x_f, samples

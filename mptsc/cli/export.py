@@ -1,0 +1,62 @@
+"""``mptsc export PARAMS --format c-header|json``: the tuned controller for a real-time target."""
+
+from __future__ import annotations
+
+import argparse
+import re
+from pathlib import Path
+
+
+def add_subparser(subparsers: argparse._SubParsersAction) -> None:
+    parser = subparsers.add_parser(
+        "export", help="write the controller as float32 tables (C header or JSON) after a float32 check"
+    )
+    parser.add_argument("params", metavar="PARAMS", help="parameter file (from mptsc front pick)")
+    parser.add_argument("--format", choices=("c-header", "json"), default="c-header")
+    parser.add_argument("--config", metavar="CONFIG",
+                        help="tuning config (default: the config.toml of the run named in PARAMS)")
+    parser.add_argument("--out", metavar="FILE", help="output file (default: PARAMS with .h or .json)")
+    parser.add_argument("--prefix", default="mptsc", help="C identifier prefix (default mptsc)")
+    parser.add_argument("--max-mismatch", type=float, default=0.01, metavar="SHARE",
+                        help="refuse to write if float32 and float64 choices differ on more than this "
+                             "share of validation samples (default 0.01)")
+    parser.set_defaults(func=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from mptsc.export import c_header, json_export, operation_counts
+    from tuning.config import load_config
+    from tuning.export_check import check_export
+    from tuning.front_inspect import read_params_file
+
+    if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", args.prefix):
+        raise ValueError(f"--prefix: not a C identifier: {args.prefix!r}")
+    params, provenance = read_params_file(args.params)
+    if args.config:
+        config_path = Path(args.config)
+    elif provenance.get("run"):
+        config_path = Path(str(provenance["run"])) / "config.toml"
+    else:
+        raise ValueError("--config: PARAMS names no run; give the tuning config")
+    if not config_path.is_file():
+        raise ValueError(f"--config: file not found: {config_path}")
+    cfg = load_config(config_path)
+    if cfg.controller.kind != "mptsc":
+        raise ValueError(f"controller.kind: export needs an MPTSC config, got {cfg.controller.kind!r}")
+    check = check_export(cfg, params)
+    counts = operation_counts(check.tables)
+    print(f"float32 check on {', '.join(check.scenarios)}: {check.samples} controller steps, "
+          f"choices differ in {100 * check.mismatch_rate:.3f} %")
+    print(f"operations per step: {counts['mul']} mul, {counts['add']} add, {counts['compare']} compare "
+          f"({counts['total']} in all)")
+    if check.mismatch_rate > args.max_mismatch:
+        raise ValueError(f"--max-mismatch: float32 choices differ on {100 * check.mismatch_rate:.2f} % "
+                         f"of samples (limit {100 * args.max_mismatch:.2f} %); nothing written")
+    provenance = {**provenance, "params": params, "config": str(config_path.resolve())}
+    suffix = ".h" if args.format == "c-header" else ".json"
+    out = Path(args.out) if args.out else Path(args.params).with_suffix(suffix)
+    text = (c_header(check.tables, args.prefix, provenance) if args.format == "c-header"
+            else json_export(check.tables, provenance))
+    out.write_text(text, encoding="utf-8")
+    print(f"wrote {out}")
+    return 0
