@@ -111,7 +111,7 @@ def make_workspace(tables: ControllerTables) -> Workspace:
     return Workspace(*new_workspace(tables))
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
     """Fill ``work.costs`` (J_j) and ``work.violation`` (Σ box violation, +inf if non-finite)."""
     phi = tables.phi
@@ -154,25 +154,32 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
         weight = tables.weights[l]
         a0 = b[l, 0] - x_ref
         g0 = gamma[l, 0]
-        if m == 0:
+        if m == 2:
+            # The tuner's case (q11, q22): one fused pass with the operations, and their
+            # order, of the general path below (e0² + e1², then the weighting).
+            z0 = z[l, 0]
+            h0 = gamma_f[l, 0]
+            z1 = z[l, 1]
+            h1 = gamma_f[l, 1]
+            for j in range(n_u):
+                u = inputs[j]
+                e0 = z0 + u * h0
+                e1 = z1 + u * h1
+                w = zeta if (a0 + u * g0) * side < 0.0 else 1.0
+                costs[j] += weight * (w * (e0 * e0 + e1 * e1) + r * u * u)
+        else:
             for j in range(n_u):
                 square[j] = 0.0
-        else:
-            zq = z[l, 0]
-            hq = gamma_f[l, 0]
-            for j in range(n_u):
-                e = zq + inputs[j] * hq
-                square[j] = e * e
-            for q in range(1, m):
+            for q in range(m):
                 zq = z[l, q]
                 hq = gamma_f[l, q]
                 for j in range(n_u):
                     e = zq + inputs[j] * hq
                     square[j] += e * e
-        for j in range(n_u):
-            u = inputs[j]
-            w = zeta if (a0 + u * g0) * side < 0.0 else 1.0
-            costs[j] += weight * (w * square[j] + r * u * u)
+            for j in range(n_u):
+                u = inputs[j]
+                w = zeta if (a0 + u * g0) * side < 0.0 else 1.0
+                costs[j] += weight * (w * square[j] + r * u * u)
         if safe:
             for n in range(tables.bounded.shape[0]):
                 i = tables.bounded[n]
@@ -199,7 +206,7 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
                         violation[j] += lo - xh
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def choose_index(costs, violation):  # pragma: no cover - compiled
     """Index of the feasible candidate with the least cost (ties: lower index); if none is
     feasible (zero violation and finite cost), the least violation, then the least cost."""
@@ -225,7 +232,7 @@ def choose_index(costs, violation):  # pragma: no cover - compiled
     return best
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def select_index(tables, x, x_f, work):  # pragma: no cover - compiled
     """One MPTSC step: the index into ``tables.inputs`` of the input to apply at state ``x`` (p,)
     with target state ``x_f`` (p,). Call from compiled loops; ``work`` from :func:`make_workspace`."""
