@@ -32,7 +32,6 @@ from tuning.evaluator import (  # noqa: F401 (re-exports)
     EvaluationResult,
     InfrastructureError,
     Status,
-    worker_name,
 )
 from tuning.metrics import (
     PENALTY_VIOLATION,

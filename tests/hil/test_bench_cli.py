@@ -16,10 +16,9 @@ from pathlib import Path
 
 import pytest
 
-from hil.bench_config import BenchSettings, config_hash, load_emulator_config
+from hil.bench_config import config_hash, load_emulator_config
 from hil.runner import BenchRunner, RetryPolicy, ScenarioJob
 from hil.serve import build_endpoint, next_boot_counter, serve
-from hil.sim_adapter import load_config
 from hil.status import format_table, scan
 from mptsc.cli import main
 from tests.hil.hil_helpers import GOOD, REPO, short_config

@@ -108,3 +108,38 @@ def test_perturbed_robustness_refused(buses) -> None:
     with pytest.raises(ValueError, match="robustness"):
         ev.run([Candidate("g0-i0", dict(GOOD))], "train", object(), None)
     ev.close()
+
+
+def test_retried_status_and_exhausted_retries(bus_factory, tmp_path) -> None:
+    from hil.sim_adapter import InfrastructureError
+    from tests.hil.test_hil_faults import BusOffBus
+
+    cfg = short_config()
+    settings = BenchSettings(sensor_noise=False)
+    ch = f"ev-{uuid.uuid4().hex[:8]}"
+    bench_bus = bus_factory(interface="virtual", channel=ch)
+    try:
+        with emulated_bench(bench_bus, cfg, settings):
+            # bus off for 1 s once: the first attempt is recorded TIMEOUT, the candidate RETRIED
+            host = BusOffBus(bus_factory(interface="virtual", channel=ch), 10, 1.0)
+            ev = _evaluator(cfg, settings, host, tmp_path / "r1", reply_timeout_s=0.05, lease_s=0.3)
+            res = ev.evaluate([Candidate("g0-i0", dict(GOOD))])
+            assert res.statuses == [Status.RETRIED]
+            ev.close()
+            host.shutdown()
+            j = Journal(tmp_path / "r1")
+            assert [a.status for a in j.attempts() if a.scenario_index == 0] == ["TIMEOUT", "COMPLETE"]
+            j.close()
+            # bus off for good: bounded, recorded retries, then InfrastructureError (tuner stops)
+            host = BusOffBus(bus_factory(interface="virtual", channel=ch), 10, 1e9)
+            ev = _evaluator(cfg, settings, host, tmp_path / "r2", reply_timeout_s=0.05, lease_s=0.3,
+                            max_attempts=2)
+            with pytest.raises(InfrastructureError, match="failed 2 attempts"):
+                ev.evaluate([Candidate("g0-i0", dict(GOOD))])
+            ev.close()
+            host.shutdown()
+            j = Journal(tmp_path / "r2")
+            assert [a.status for a in j.attempts()] == ["TIMEOUT"]  # 2nd attempt failed at TAKE
+            j.close()
+    finally:
+        bench_bus.shutdown()
