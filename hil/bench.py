@@ -144,6 +144,7 @@ class BenchEndpoint:
         self.last_outcome: Outcome | None = None
         self.last_limit: Limit = Limit.NONE
         self._run_owner = 0
+        self._run_seq = 0
         self.fault_reason = ""
 
     @property
@@ -354,6 +355,7 @@ class BenchEndpoint:
             return [self._error(fr, ErrorCode.BAD_VALUE)]
         self.state = BenchState.RUNNING
         self._run_owner = sid
+        self._run_seq = int(fr["seq"])
         self._run_t0 = self.clock()
         self._run_sim_s = 0.0
         self.counters.experiments += 1
@@ -390,7 +392,13 @@ class BenchEndpoint:
             duration_ms=self._duration_ms(),
         )
         self.state = BenchState.UPLOADING
-        return [self._result, sender.info_frame()]
+        out = [self._result, sender.info_frame()]
+        if outcome is Outcome.LIMIT_ABORT:  # fault notification: ERROR(LIMIT) against the START
+            out.insert(0, self.codec.encode(
+                Offset.ERROR, session_id=self._run_owner, command=int(Offset.START), seq=self._run_seq,
+                error_code=int(ErrorCode.LIMIT), state=int(BenchState.UPLOADING),
+            ))
+        return out
 
     def _fault(self, why: str) -> list[can.Message]:
         self.engine.abort()

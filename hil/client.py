@@ -123,6 +123,7 @@ class ClientCounters:
     resends: int = 0
     stale_replies: int = 0
     heartbeats_sent: int = 0
+    limit_notifications: int = 0
     last_malformed: str = ""
     errors: dict[str, int] = field(default_factory=dict)
 
@@ -240,6 +241,9 @@ class BenchClient:
             if self._rx is not None:
                 self.send(self._rx.feed(fr, now))
         elif off in (Offset.CMD_ACK, Offset.ERROR, Offset.PARAM_ACK):
+            if off is Offset.ERROR and fr["error_code"] == ErrorCode.LIMIT and fr["session_id"] == self.session_id:
+                self.counters.limit_notifications += 1  # the bench's fault notification (RESULT follows)
+                return
             self._replies.append(fr)
             if len(self._replies) > 256:
                 del self._replies[:128]

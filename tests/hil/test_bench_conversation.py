@@ -105,6 +105,7 @@ class Conversation:
                 assert len(run.attempts) == 1  # never retried
                 assert abs(run.channels["i_coil"][-1]) > STRICT.current_limit_A
                 assert ep.last_limit is Limit.CURRENT and ep.counters.limit_aborts == 1
+                assert runner.client.counters.limit_notifications == 1  # the bench's ERROR(LIMIT)
                 fs = ep.engine.safe_trace
                 assert abs(fs["i_coil"][-1]) < 0.01 and fs["x1"][-1] < -110.0  # safe state
                 runner.close()
