@@ -77,6 +77,10 @@ class BenchReset(HilError):
     """The bench rebooted (boot counter changed) or lost our session."""
 
 
+class BenchFault(HilError):
+    """The bench is in FAULT (internal error); only a bench reset clears it."""
+
+
 class BenchRefused(HilError):
     """The bench refused a command (ERROR frame); ``code`` says why."""
 
@@ -264,11 +268,14 @@ class BenchClient:
         return None
 
     def check_reset(self) -> None:
-        """Raise :class:`BenchReset` if a confirmed heartbeat shows another boot counter than
-        at TAKE, or another session owner while we hold the bench."""
+        """Raise :class:`BenchFault` if a confirmed heartbeat shows FAULT, :class:`BenchReset`
+        if it shows another boot counter than at TAKE, or another owner while we hold the bench."""
         hb = self._hb_confirmed
         if hb is None or self.boot_at_take is None:
             return
+        if hb[0] == BenchState.FAULT:
+            self.held = False
+            raise BenchFault(f"bench 0x{self.codec.base_id:03X} is in FAULT (last error {hb[1]}); it needs a reset")
         if hb[2] != self.boot_at_take:
             self.held = False
             raise BenchReset(f"bench rebooted: boot counter {self.boot_at_take} -> {hb[2]}")
@@ -460,9 +467,11 @@ class BenchClient:
         t0 = self.clock()
         deadline = t0 + timeout_s
         next_poll = t0 + (timeout_s if poll_after_s is None else poll_after_s)
-        while not self._results:
+        while not self._results or self._results[0][0] == Outcome.FAULT:
             now = self.clock()
             if now >= deadline:
+                if self._results:
+                    raise BenchFault("bench reported RESULT(FAULT)")
                 raise BenchTimeout(f"no RESULT within {timeout_s:g} s")
             hb = self._hb_confirmed
             if hb is not None and hb[0] == BenchState.UPLOADING and hb[3] == self.session_id:

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from hil.client import BenchClient, BenchRefused, BenchTimeout, HilError
+from hil.client import BenchClient, BenchFault, BenchRefused, BenchTimeout, HilError
 from hil.params import BenchParams
 from hil.protocol import ErrorCode, Limit, Outcome
 from hil.record import SAMPLE_RATE_HZ, decode_record
@@ -24,10 +24,6 @@ _REWRITE_CODES = (ErrorCode.PARAMS_INCOMPLETE, ErrorCode.DIGEST_MISMATCH)
 
 class InconsistentResult(HilError):
     """RESULT and record disagree (e.g. COMPLETE with a short record); never trusted."""
-
-
-class BenchFault(HilError):
-    """The bench reported FAULT (internal error); it needs a reset."""
 
 
 class WatchdogAbort(HilError):

@@ -21,8 +21,8 @@ from typing import Any
 import can
 import numpy as np
 
-from hil.client import BenchBusy, BenchClient, BenchReset, BenchTimeout, HashMismatch, HilError
-from hil.experiment import BenchFault, InconsistentResult, WatchdogAbort, run_experiment
+from hil.client import BenchBusy, BenchClient, BenchFault, BenchReset, BenchTimeout, HashMismatch, HilError
+from hil.experiment import InconsistentResult, WatchdogAbort, run_experiment
 from hil.journal import Journal
 from hil.params import BenchParams
 from hil.protocol import Outcome
@@ -185,7 +185,7 @@ class BenchRunner:
         for _ in range(self.policy.max_attempts):
             try:
                 self._ensure_taken()
-            except (BenchBusy, HashMismatch) as exc:
+            except (BenchBusy, HashMismatch, BenchFault) as exc:
                 raise InfrastructureError(f"bench {self.name}: {exc}") from exc
             except (HilError, can.CanError) as exc:
                 attempts.append((f"{candidate_id}/s{job.index}/take", "TIMEOUT", str(exc)))
