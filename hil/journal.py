@@ -4,9 +4,10 @@
 measurement kept as ``experiments/<exp_id>.npz`` (x_ref, x1, u [%], i_coil [A], t [s]).
 
 An attempt is inserted as ``STARTED`` *before* START is sent and updated with its outcome
-(``COMPLETE``, ``CANDIDATE_FAULT``, ``TIMEOUT``, ``INTERRUPTED``) when known, so a tuner killed
+(``COMPLETE``, ``RETRIED`` = complete after failed attempts, ``CANDIDATE_FAULT``, ``TIMEOUT``,
+``INTERRUPTED``) when known, so a tuner killed
 mid-experiment leaves a ``STARTED`` row; :meth:`Journal.close_stale` marks those
-``INTERRUPTED`` on resume. A finished attempt (COMPLETE or CANDIDATE_FAULT) whose candidate,
+``INTERRUPTED`` on resume. A finished attempt (COMPLETE, RETRIED or CANDIDATE_FAULT) whose candidate,
 scenario and float32 parameters match is reused on resume instead of being run again
 (:meth:`Journal.reusable`) - experiments are neither lost nor silently repeated.
 """
@@ -22,7 +23,7 @@ from pathlib import Path
 import numpy as np
 
 STARTED = "STARTED"
-FINAL_OK = ("COMPLETE", "CANDIDATE_FAULT")
+FINAL_OK = ("COMPLETE", "RETRIED", "CANDIDATE_FAULT")
 
 
 @dataclass
@@ -121,10 +122,10 @@ class Journal:
         return cur.rowcount
 
     def reusable(self, candidate_id: str, scenario_index: int, params: tuple) -> Attempt | None:
-        """A finished (COMPLETE / CANDIDATE_FAULT) attempt with exactly these parameters."""
+        """A finished (COMPLETE / RETRIED / CANDIDATE_FAULT) attempt with exactly these parameters."""
         want = json.dumps(list(params))
         for a in self._rows(
-            "SELECT * FROM attempts WHERE candidate_id = ? AND scenario_index = ? AND status IN (?, ?) "
+            "SELECT * FROM attempts WHERE candidate_id = ? AND scenario_index = ? AND status IN (?, ?, ?) "
             "ORDER BY attempt DESC", (candidate_id, scenario_index, *FINAL_OK),
         ):
             if a.params == want:

@@ -5,7 +5,8 @@ A runner owns a bus (opened from a bus-config dict, or handed in), a
 candidate it runs every requested scenario once; an attempt that fails for infrastructure
 reasons is recorded (``TIMEOUT``: no/invalid answer, failed upload, inconsistent RESULT, bus
 error; ``INTERRUPTED``: bench reboot, lost session, watchdog) and retried up to
-``max_attempts`` in total, then :class:`InfrastructureError` is raised. A limit abort is the
+``max_attempts`` in total (a success after that is recorded ``RETRIED``), then
+:class:`InfrastructureError` is raised. A limit abort is the
 candidate's fault (``CANDIDATE_FAULT``), never retried. A finished attempt in the journal with
 the same candidate, scenario and float32 parameters is reused, never run again.
 """
@@ -71,7 +72,7 @@ class ScenarioRun:
     """Outcome of one scenario of a candidate.
 
     Attributes:
-        status: COMPLETE, RETRIED (complete after failed attempts) or CANDIDATE_FAULT.
+        status: COMPLETE, RETRIED (complete after recorded failed attempts) or CANDIDATE_FAULT.
         channels: the verified measurement (None only if nothing was recorded).
         attempts: (exp_id, status, detail) of every attempt, in order (reused ones included).
         reused: taken from the journal instead of being run.
@@ -218,14 +219,13 @@ class BenchRunner:
                 raise
             else:
                 status = "COMPLETE" if m.outcome is Outcome.COMPLETE else "CANDIDATE_FAULT"
+                if status == "COMPLETE" and not exp_id.endswith("/a1"):
+                    status = "RETRIED"  # complete after recorded failed attempts (maybe before a resume)
                 detail = json.dumps({"outcome": m.outcome.name, "limit": m.limit.name, "n": m.n_samples,
                                      **{k: round(v, 6) for k, v in m.timings.items()}})
                 self._finish(exp_id, status, detail, m.channels)
                 attempts.append((exp_id, status, detail))
-                final = status
-                if status == "COMPLETE" and len(attempts) > 1:
-                    final = "RETRIED"
-                return ScenarioRun(final, m.channels, attempts)
+                return ScenarioRun(status, m.channels, attempts)
             self._finish(exp_id, status, detail, None)
             attempts.append((exp_id, status, detail))
             last = detail

@@ -197,7 +197,7 @@ class Conversation:
                 run = runner.run_scenario("g0-i0", GOOD, job)
                 timer.join()
                 assert ep.boot_counter == boot0 + 1
-                assert [a[1] for a in run.attempts] == ["INTERRUPTED", "COMPLETE"]
+                assert [a[1] for a in run.attempts] == ["INTERRUPTED", "RETRIED"]
                 assert "boot counter" in run.attempts[0][2]
                 assert run.status == "RETRIED"
                 runner.close()

@@ -84,7 +84,7 @@ def test_two_bench_campaign_virtual(tmp_path: Path, bus_factory) -> None:
     j = Journal(out)
     att = j.attempts()
     ran = [a for a in att if a.scenario_index >= 0]
-    assert all(a.status in ("COMPLETE", "CANDIDATE_FAULT") for a in ran)
+    assert all(a.status in ("COMPLETE", "CANDIDATE_FAULT") for a in ran)  # nothing needed a retry
     # every physical experiment exactly once, each with its measurement
     keys = [(a.candidate_id, a.scenario_index) for a in ran]
     assert len(keys) == len(set(keys))

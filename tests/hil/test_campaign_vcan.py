@@ -117,8 +117,8 @@ def _check_journal(out: Path) -> tuple[int, int]:
         att = [a for a in j.attempts() if a.scenario_index >= 0]
         final: dict[tuple[str, int], int] = {}
         for a in att:
-            assert a.status in ("COMPLETE", "CANDIDATE_FAULT", "INTERRUPTED", "TIMEOUT"), a
-            if a.status in ("COMPLETE", "CANDIDATE_FAULT"):
+            assert a.status in ("COMPLETE", "RETRIED", "CANDIDATE_FAULT", "INTERRUPTED", "TIMEOUT"), a
+            if a.status in ("COMPLETE", "RETRIED", "CANDIDATE_FAULT"):
                 final[a.candidate_id, a.scenario_index] = final.get((a.candidate_id, a.scenario_index), 0) + 1
                 assert (out / a.npz).is_file()
         assert all(v == 1 for v in final.values()), final

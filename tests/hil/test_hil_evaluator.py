@@ -128,7 +128,7 @@ def test_retried_status_and_exhausted_retries(bus_factory, tmp_path) -> None:
             ev.close()
             host.shutdown()
             j = Journal(tmp_path / "r1")
-            assert [a.status for a in j.attempts() if a.scenario_index == 0] == ["TIMEOUT", "COMPLETE"]
+            assert [a.status for a in j.attempts() if a.scenario_index == 0] == ["TIMEOUT", "RETRIED"]
             j.close()
             # bus off for good: bounded, recorded retries, then InfrastructureError (tuner stops)
             host = BusOffBus(bus_factory(interface="virtual", channel=ch), 10, 1e9)

@@ -66,7 +66,7 @@ def test_hundreds_of_experiments_through_faulty_bus(bus_factory, seed: int) -> N
                 if run.status == "RETRIED":
                     retried += 1
                     retry_reasons += [a[2][:90] for a in run.attempts[:-1]]
-                    assert [a[1] for a in run.attempts][-1] == "COMPLETE"
+                    assert [a[1] for a in run.attempts][-1] == "RETRIED"
                     assert all(a[1] in ("TIMEOUT", "INTERRUPTED") for a in run.attempts[:-1])
                 got = encode_record(run.channels)
                 assert got == expected[ci, sid], f"silent corruption in experiment {k}: {run.attempts}"
@@ -130,6 +130,7 @@ def test_host_bus_off_is_a_recorded_retry(bus_factory) -> None:
             run = runner.run_scenario("g0-i0", GOOD, ScenarioJob(0, 0, sim.n_steps(sc), sc.duration_s))
             assert run.status == "RETRIED"
             assert run.attempts[0][1] == "TIMEOUT" and "bus off" in run.attempts[0][2]
+            assert run.attempts[-1][1] == "RETRIED"
             p32 = params_of(GOOD, 0).as_float32()
             tr = sim.simulate({"q11": p32.q11, "q22": p32.q22, "zeta": p32.zeta, "lambda": p32.lam,
                                "t_p": p32.t_p}, sc)
