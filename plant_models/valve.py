@@ -170,11 +170,13 @@ def _solenoid_force(p: np.ndarray, i_e: float, x_pct: float) -> float:
 
 
 @njit(cache=True)
-def _rhs(p, x_pct, v_pct, i, xi, zh, zb, xs, u, safe):
+def _rhs(p, x_pct, v_pct, i, xi, zh, zb, xs, u, safe, inv):
     """Right-hand side dz/dt of the 7-state ODE as a tuple (scalars only: no allocation).
 
-    z = [x1 %, v %/s, i A, xi V, z_h A, z_b m, x_s %]; u in %, held constant.
+    z = [x1 %, v %/s, i A, xi V, z_h A, z_b m, x_s %]; u in %, held constant; ``inv`` the
+    constant reciprocals of :func:`_reciprocals` (multiplications instead of divisions).
     """
+    inv_l, inv_mass, inv_tau, inv_stribeck, pct_per_m, ki_per_kp = inv
     stroke = p[P_STROKE]
     x = x_pct * 0.01 * stroke
     v = v_pct * 0.01 * stroke
@@ -199,8 +201,8 @@ def _rhs(p, x_pct, v_pct, i, xi, zh, zb, xs, u, safe):
         elif volt < -vs:
             volt = -vs
         ki = p[P_KI_I]
-        dxi = ki * e + (volt - v_un) * (ki / kp)
-    di = (volt - p[P_R] * i - p[P_K_EMF] * v) / p[P_L]
+        dxi = ki * e + (volt - v_un) * ki_per_kp
+    di = (volt - p[P_R] * i - p[P_K_EMF] * v) * inv_l
 
     # --- magnetic hysteresis: Bouc-Wen, n = 1, A = 1, beta = gamma = 1/(2w)
     w = p[P_HYST_W]
@@ -221,7 +223,8 @@ def _rhs(p, x_pct, v_pct, i, xi, zh, zb, xs, u, safe):
     veps = p[P_V_EPS]
     av = math.sqrt(v * v + veps * veps)
     fc = p[P_F_COULOMB]
-    g = fc + (p[P_F_STATIC] - fc) * math.exp(-(v / p[P_V_STRIBECK]) ** 2)
+    vs_rel = v * inv_stribeck
+    g = fc + (p[P_F_STATIC] - fc) * math.exp(-(vs_rel * vs_rel))
     sigma0 = p[P_SIGMA0]
     if g > 0.0:
         dzb = v - sigma0 * av * zb / g
@@ -242,14 +245,21 @@ def _rhs(p, x_pct, v_pct, i, xi, zh, zb, xs, u, safe):
         if f > 0.0:
             f_stop = -f
 
-    acc = (f_mag + f_spring + f_flow + f_fric + f_stop) / p[P_MASS]
-    return (v_pct, acc * 100.0 / stroke, di, dxi, dzh, dzb, (x_pct - xs) / p[P_TAU_SENSOR])
+    acc = (f_mag + f_spring + f_flow + f_fric + f_stop) * inv_mass
+    return (v_pct, acc * pct_per_m, di, dxi, dzh, dzb, (x_pct - xs) * inv_tau)
+
+
+@njit(cache=True)
+def _reciprocals(p):
+    """Constant factors of :func:`_rhs`: 1/L, 1/m, 1/tau_sensor, 1/v_Stribeck, 100/stroke, ki/kp."""
+    return (1.0 / p[P_L], 1.0 / p[P_MASS], 1.0 / p[P_TAU_SENSOR], 1.0 / p[P_V_STRIBECK],
+            100.0 / p[P_STROKE], p[P_KI_I] / p[P_KP_I])
 
 
 @njit(cache=True)
 def valve_rhs(params: np.ndarray, z: np.ndarray, u: float, safe: bool) -> np.ndarray:
     """Compiled right-hand side dz/dt, float64 ``(N_ODE,)`` (same as :func:`valve_rhs_numpy`)."""
-    d = _rhs(params, z[0], z[1], z[2], z[3], z[4], z[5], z[6], u, safe)
+    d = _rhs(params, z[0], z[1], z[2], z[3], z[4], z[5], z[6], u, safe, _reciprocals(params))
     dz = np.empty(N_ODE)
     for j in range(N_ODE):
         dz[j] = d[j]
@@ -261,19 +271,20 @@ def _rk4_sample(p: np.ndarray, z: np.ndarray, u: float, safe: bool, n_sub: int, 
     """``n_sub`` classic RK4 steps of ``h`` s on z[:N_ODE] in place (the stages live in registers)."""
     z0, z1, z2, z3, z4, z5, z6 = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
     hh = 0.5 * h
+    inv = _reciprocals(p)
     for _ in range(n_sub):
-        a0, a1, a2, a3, a4, a5, a6 = _rhs(p, z0, z1, z2, z3, z4, z5, z6, u, safe)
+        a0, a1, a2, a3, a4, a5, a6 = _rhs(p, z0, z1, z2, z3, z4, z5, z6, u, safe, inv)
         b0, b1, b2, b3, b4, b5, b6 = _rhs(
             p, z0 + hh * a0, z1 + hh * a1, z2 + hh * a2, z3 + hh * a3, z4 + hh * a4,
-            z5 + hh * a5, z6 + hh * a6, u, safe,
+            z5 + hh * a5, z6 + hh * a6, u, safe, inv,
         )
         c0, c1, c2, c3, c4, c5, c6 = _rhs(
             p, z0 + hh * b0, z1 + hh * b1, z2 + hh * b2, z3 + hh * b3, z4 + hh * b4,
-            z5 + hh * b5, z6 + hh * b6, u, safe,
+            z5 + hh * b5, z6 + hh * b6, u, safe, inv,
         )
         d0, d1, d2, d3, d4, d5, d6 = _rhs(
             p, z0 + h * c0, z1 + h * c1, z2 + h * c2, z3 + h * c3, z4 + h * c4,
-            z5 + h * c5, z6 + h * c6, u, safe,
+            z5 + h * c5, z6 + h * c6, u, safe, inv,
         )
         s = h / 6.0
         z0 += s * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
