@@ -105,7 +105,8 @@ def merge(results: dict[int, EvaluationResult], n: int) -> EvaluationResult:
     st = sum((results[k].statuses for k in order), [])
     tr = sum((results[k].trace_refs for k in order), [])
     wk = sum((results[k].worker for k in order), [])
-    assert F.shape[0] == n
+    if F.shape[0] != n:  # a chunk went missing: never tell the algorithm a partial generation
+        raise RuntimeError(f"merge: {F.shape[0]} results for {n} candidates")
     return EvaluationResult(F, G, st, tr, M, W, wk)
 
 
