@@ -126,8 +126,12 @@ class Conversation:
                     can.Message(arbitration_id=0x18DAF110, data=bytes(8), is_extended_id=True),
                     can.Message(arbitration_id=0x100 + 0x08, data=b"\x00\x00", is_extended_id=False),
                     can.Message(arbitration_id=0x100 + 0x1E, data=bytes(8), is_extended_id=False),
+                    # random payloads in our window: unassigned offsets, or a wrong length
+                    # (a well-formed random TAKE would be another host, not garbage)
+                    can.Message(arbitration_id=0x100 + int(rng.choice([0x0E, 0x0F, 0x17, 0x1A, 0x1F])),
+                                data=bytes(rng.integers(0, 256, 8).astype(np.uint8)), is_extended_id=False),
                     can.Message(arbitration_id=0x100 + int(rng.integers(0x20)),
-                                data=bytes(rng.integers(0, 256, int(rng.integers(0, 9))).astype(np.uint8)),
+                                data=bytes(rng.integers(0, 256, int(rng.integers(0, 8))).astype(np.uint8)),
                                 is_extended_id=False),
                     can.Message(arbitration_id=0x100 + 0x01, is_remote_frame=True, is_extended_id=False),
                 ):
