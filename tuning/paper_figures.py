@@ -13,16 +13,9 @@ import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
 from matplotlib.figure import Figure
 
-from tuning.paper_benchmark import (
-    DT,
-    Evaluation,
-    MptscParams,
-    PaperStudy,
-    build_tables,
-    mptsc_closed_loop,
-    reference_sequence,
-    time_grid,
-)
+from tuning.paper_controller import MptscParams, build_tables, mptsc_closed_loop
+from tuning.paper_plant import DT, reference_sequence, time_grid
+from tuning.paper_study import Evaluation, PaperStudy
 
 #: Fan figure (Fig. 2): number of inputs, horizon in s and the sample steps shown.
 FAN_INPUTS = 11

@@ -56,7 +56,7 @@ def run(args: argparse.Namespace) -> int:
     """Run the benchmark; returns the exit code."""
     import time
 
-    from tuning.paper_benchmark import params_toml, run_paper
+    from tuning.paper_study import params_toml, run_paper
 
     if args.replay is not None and args.write_params is not None:
         raise CliError("--write-params: only when tuning (not with --replay)")
