@@ -24,11 +24,11 @@ from hil.sliced_loop import (
     SLICE_CURRENT_LIMIT,
     SLICE_DIVERGED,
     SLICE_POSITION_LIMIT,
-    initial_xhat,
     run_safe,
     run_slice,
 )
 from plant_models.valve import valve_position
+from tuning.closed_loop import initial_xhat
 
 
 class EngineError(ValueError):

@@ -1,9 +1,9 @@
 """The closed loop of :mod:`tuning.closed_loop` cut into slices, for the bench emulator.
 
 ``tuning.closed_loop._run_one`` runs a whole scenario in one compiled call, so a bench could
-not react to ABORT or its watchdog while it runs. :func:`run_slice` performs the *same*
-arithmetic, in the same order (observer, ``mptsc.kernel.select_index``, input-rate
-integration, plant step), for samples ``k0 .. k1-1`` and keeps the loop state between calls
+not react to ABORT or its watchdog while it runs. :func:`run_slice` runs the same per-sample
+steps (``tuning.closed_loop.mptsc_decision`` and ``observer_update``, then the plant step)
+for samples ``k0 .. k1-1`` and keeps the loop state between calls
 in small arrays (``xhat``, ``carry = [u, y]``), so a run cut into slices is bit-identical to
 the one-call simulation. It also checks the bench's position and coil-current limits on
 every sample (``tests/hil/test_emulator_equivalence.py`` checks the bit identity).
@@ -23,8 +23,8 @@ import math
 import numpy as np
 from numba import njit
 
-from mptsc.kernel import select_index
 from plant_models.valve import valve_coil_current, valve_position, valve_step
+from tuning.closed_loop import initial_xhat, mptsc_decision, observer_update
 
 #: |y| above which the run counts as diverged (same as tuning.closed_loop.DIVERGED)
 DIVERGED = 1e6
@@ -51,7 +51,6 @@ def run_slice(
     """
     po = obs_Phi.shape[0]  # observer states (model states, + input disturbance if any)
     pc = eq1.shape[0]  # controller states
-    pm = pc - 1 if input_rate else pc  # model states
     z = np.zeros(pc)
     x_f = np.zeros(pc)
     new = np.zeros(po)
@@ -59,20 +58,8 @@ def run_slice(
     y = carry[1]
     for k in range(k0, k1):
         ref = start if k < n_pre else target
-        for i in range(pc):
-            x_f[i] = (ref - x_op) * eq1[i]
-        for i in range(pm):
-            z[i] = xhat[i] if observer_on else state[i]
-        if input_rate:
-            z[pm] = u - u_op
-            if po > pm:
-                z[pm] += xhat[pm]
-        idx = select_index(tables, z, x_f, work)
-        v = tables.inputs[idx]
-        if input_rate:
-            u = min(max(u + v * dt, u_min), u_max)
-        else:
-            u = v
+        u = mptsc_decision(tables, work, z, x_f, xhat, state, u, ref, eq1, x_op, u_op,
+                           observer_on, input_rate, u_min, u_max, dt)
         j = k - n_pre
         x_now = valve_position(state)
         a_now = valve_coil_current(state)
@@ -92,14 +79,7 @@ def run_slice(
             info[0] = k + 1
             info[1] = j + 1 if j >= 0 else 0
             return code
-        innovation = (y - x_op) - xhat[0]
-        for i in range(po):
-            s = obs_Gamma[i] * (u - u_op) + obs_L[i] * innovation
-            for m in range(po):
-                s += obs_Phi[i, m] * xhat[m]
-            new[i] = s
-        for i in range(po):
-            xhat[i] = new[i]
+        observer_update(xhat, new, obs_Phi, obs_Gamma, obs_L, y, u, x_op, u_op)
         y = valve_step(plant_params, state, u)
         if not (abs(y) < DIVERGED) or not math.isfinite(xhat[0]) or not (abs(xhat[0]) < 1e12):
             carry[0] = u
@@ -112,19 +92,6 @@ def run_slice(
     info[0] = k1
     info[1] = max(k1 - n_pre, 0)
     return SLICE_RUNNING
-
-
-@njit(cache=True)
-def initial_xhat(obs_n, eq1, input_rate, start, x_op, u0, u_op):  # pragma: no cover - compiled
-    """Observer start state of tuning's loop: the model equilibrium at *start* (plus, with an
-    input-disturbance observer, the disturbance that explains the start input *u0*)."""
-    pm = eq1.shape[0] - 1 if input_rate else eq1.shape[0]
-    xhat = np.zeros(obs_n)
-    for i in range(pm):
-        xhat[i] = (start - x_op) * eq1[i]
-    if obs_n > pm and input_rate:
-        xhat[pm] = (start - x_op) * eq1[pm] - (u0 - u_op)
-    return xhat
 
 
 @njit(cache=True)

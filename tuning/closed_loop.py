@@ -100,6 +100,57 @@ def plant_aux(kind, params, state):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def initial_xhat(obs_n, eq1, input_rate, start, x_op, u0, u_op):  # pragma: no cover - compiled
+    """Observer start state (obs_n,): the model equilibrium at *start* (plus, with an
+    input-disturbance observer, the disturbance that explains the start input *u0*)."""
+    pm = eq1.shape[0] - 1 if input_rate else eq1.shape[0]
+    xhat = np.zeros(obs_n)
+    for i in range(pm):
+        xhat[i] = (start - x_op) * eq1[i]
+    if obs_n > pm and input_rate:
+        # input disturbance that explains the start input: model equilibrium vs what holds it
+        xhat[pm] = (start - x_op) * eq1[pm] - (u0 - u_op)
+    return xhat
+
+
+@njit(cache=True, inline="always")
+def mptsc_decision(tables, work, z, x_f, xhat, state, u, ref, eq1, x_op, u_op, observer_on,
+                   input_rate, u_min, u_max, dt):  # pragma: no cover - compiled
+    """One MPTSC sample: form the controller state z = [x̂ (or x), u] and the target
+    x_f = (ref − x_op) eq1 (scratch arrays z, x_f of shape (pc,)), choose the input (rate) and
+    return the new input u (input-rate: integrated over dt and clipped). Shared by the
+    simulation loop and the bench emulator's sliced loop, so both compute the same bits."""
+    pc = eq1.shape[0]
+    pm = pc - 1 if input_rate else pc
+    for i in range(pc):
+        x_f[i] = (ref - x_op) * eq1[i]
+    for i in range(pm):
+        z[i] = xhat[i] if observer_on else state[i]
+    if input_rate:
+        z[pm] = u - u_op
+        if xhat.shape[0] > pm:
+            z[pm] += xhat[pm]
+    v = tables.inputs[select_index(tables, z, x_f, work)]
+    if input_rate:
+        return min(max(u + v * dt, u_min), u_max)
+    return v
+
+
+@njit(cache=True, inline="always")
+def observer_update(xhat, new, obs_Phi, obs_Gamma, obs_L, y, u, x_op, u_op):  # pragma: no cover
+    """Predictor-form Luenberger update in place: x̂ ← Φ x̂ + Γ (u − u_op) + L ((y − x_op) − x̂₁)."""
+    po = xhat.shape[0]
+    innovation = (y - x_op) - xhat[0]
+    for i in range(po):
+        s = obs_Gamma[i] * (u - u_op) + obs_L[i] * innovation
+        for m in range(po):
+            s += obs_Phi[i, m] * xhat[m]
+        new[i] = s
+    for i in range(po):
+        xhat[i] = new[i]
+
+
+@njit(cache=True)
 def _run_one(
     plant_kind, plant_params, state,
     tables, work, use_pid, pid_gains, pid_state,
@@ -109,37 +160,19 @@ def _run_one(
 ):  # pragma: no cover - compiled
     po = obs_Phi.shape[0]  # observer states (model states, + input disturbance if any)
     pc = eq1.shape[0]  # controller states
-    pm = pc - 1 if input_rate else pc  # model states
     z = np.zeros(pc)
     x_f = np.zeros(pc)
-    xhat = np.zeros(po)
+    xhat = initial_xhat(po, eq1, input_rate, start, x_op, u0, u_op)
     new = np.zeros(po)
-    for i in range(pm):
-        xhat[i] = (start - x_op) * eq1[i]
     u = u0
-    if po > pm and input_rate:
-        # input disturbance that explains the start input: model equilibrium vs what holds it
-        xhat[pm] = (start - x_op) * eq1[pm] - (u0 - u_op)
     y = plant_position(plant_kind, plant_params, state)
     for k in range(n_pre + n_steps):
         ref = start if k < n_pre else target
         if use_pid:
             u = pid_step(pid_gains, pid_state, ref, y, dt, u_min, u_max)
         else:
-            for i in range(pc):
-                x_f[i] = (ref - x_op) * eq1[i]
-            for i in range(pm):
-                z[i] = xhat[i] if observer_on else state[i]
-            if input_rate:
-                z[pm] = u - u_op
-                if po > pm:
-                    z[pm] += xhat[pm]
-            idx = select_index(tables, z, x_f, work)
-            v = tables.inputs[idx]
-            if input_rate:
-                u = min(max(u + v * dt, u_min), u_max)
-            else:
-                u = v
+            u = mptsc_decision(tables, work, z, x_f, xhat, state, u, ref, eq1, x_op, u_op,
+                               observer_on, input_rate, u_min, u_max, dt)
         j = k - n_pre
         if j >= 0:
             y_out[j] = y
@@ -148,14 +181,7 @@ def _run_one(
             aux_out[j] = plant_aux(plant_kind, plant_params, state)
             for i in range(po):
                 xhat_out[j, i] = xhat[i]
-        innovation = (y - x_op) - xhat[0]
-        for i in range(po):
-            s = obs_Gamma[i] * (u - u_op) + obs_L[i] * innovation
-            for m in range(po):
-                s += obs_Phi[i, m] * xhat[m]
-            new[i] = s
-        for i in range(po):
-            xhat[i] = new[i]
+        observer_update(xhat, new, obs_Phi, obs_Gamma, obs_L, y, u, x_op, u_op)
         y = plant_step(plant_kind, plant_params, state, u)
         if not (abs(y) < DIVERGED) or not math.isfinite(xhat[0]) or not (abs(xhat[0]) < 1e12):
             if j >= 0:
