@@ -285,46 +285,57 @@ class BenchClient:
 
     # ------------------------------------------------------------------ pre-flight
     def preflight(self, timeout_s: float = 5.0, *, require_idle: bool = True) -> BenchInfo:
-        """Check the bench is reachable, free and IDLE, and that both hashes match.
+        """Check the bench is reachable, free and IDLE, and that both hashes match, all within
+        *timeout_s*. A bench held by another session (e.g. a tuner that just died: its lease
+        runs out within ``lease_ms``) or not yet IDLE is watched until the deadline.
 
         Raises:
             BenchUnreachable: no confirmed heartbeat and IDENT within *timeout_s*.
-            HashMismatch: config or DBC hash differs (names both values).
-            BenchBusy: owned by another session or not IDLE.
+            HashMismatch: config or DBC hash differs (names both values), at once.
+            BenchBusy: still owned by another session / not IDLE at the deadline.
         """
-        deadline = self.clock() + timeout_s
+        t0 = self.clock()
+        deadline = t0 + timeout_s
         self._idents.clear()
         next_req = 0.0
+        info = None
         while True:
             now = self.clock()
             if now >= deadline:
-                got = "heartbeats" if self.heartbeats else "no heartbeat"
-                raise BenchUnreachable(
-                    f"bench at base id 0x{self.codec.base_id:03X} not reachable within {timeout_s:g} s "
-                    f"({got}, {len(self._idents)} IDENT; frames seen {self.counters.frames})"
-                )
-            if now >= next_req:
+                break
+            if now >= next_req and self._confirmed_ident() is None:
                 self.send([self.codec.encode(Offset.IDENT_REQUEST, session_id=0, seq=self._next_seq())])
                 next_req = now + self.reply_timeout_s
             self.pump(min(0.05, max(deadline - now, 0.0)))
             ident = self._confirmed_ident()
             hb = self._hb_confirmed
-            if ident is not None and hb is not None:
-                break
-        info = BenchInfo(BenchState(hb[0]) if hb[0] in BenchState._value2member_map_ else BenchState.FAULT,
-                         hb[1], hb[2], hb[3], ident[0], ident[1])
-        problems = []
-        if info.config_hash != self.config_hash:
-            problems.append(f"config hash: bench 0x{info.config_hash:08X}, host 0x{self.config_hash:08X}")
-        if info.dbc_hash != self.dbc_hash:
-            problems.append(f"DBC hash: bench 0x{info.dbc_hash:08X}, host 0x{self.dbc_hash:08X}")
-        if problems:
-            raise HashMismatch(f"bench 0x{self.codec.base_id:03X} does not match this host: " + "; ".join(problems))
+            if ident is None or hb is None:
+                continue
+            info = BenchInfo(BenchState(hb[0]) if hb[0] in BenchState._value2member_map_ else BenchState.FAULT,
+                             hb[1], hb[2], hb[3], ident[0], ident[1])
+            problems = []
+            if info.config_hash != self.config_hash:
+                problems.append(f"config hash: bench 0x{info.config_hash:08X}, host 0x{self.config_hash:08X}")
+            if info.dbc_hash != self.dbc_hash:
+                problems.append(f"DBC hash: bench 0x{info.dbc_hash:08X}, host 0x{self.dbc_hash:08X}")
+            if problems:
+                raise HashMismatch(f"bench 0x{self.codec.base_id:03X} does not match this host: " + "; ".join(problems))
+            if info.state is BenchState.FAULT:
+                raise BenchFault(f"bench 0x{self.codec.base_id:03X} is in FAULT; it needs a reset")
+            free = info.session_owner in (0, self.session_id)
+            idle = not require_idle or info.state is BenchState.IDLE or info.session_owner == self.session_id
+            if free and idle:
+                return info
+        if info is None:
+            got = "heartbeats" if self.heartbeats else "no heartbeat"
+            raise BenchUnreachable(
+                f"bench at base id 0x{self.codec.base_id:03X} not reachable within {timeout_s:g} s "
+                f"({got}, {len(self._idents)} IDENT; frames seen {self.counters.frames})"
+            )
         if info.session_owner not in (0, self.session_id):
-            raise BenchBusy(f"bench 0x{self.codec.base_id:03X} is in use by session 0x{info.session_owner:08X}")
-        if require_idle and info.state is not BenchState.IDLE and info.session_owner == 0:
-            raise BenchBusy(f"bench 0x{self.codec.base_id:03X} is {info.state.name}, not IDLE")
-        return info
+            raise BenchBusy(f"bench 0x{self.codec.base_id:03X} is in use by session 0x{info.session_owner:08X} "
+                            f"(still after {timeout_s:g} s)")
+        raise BenchBusy(f"bench 0x{self.codec.base_id:03X} is {info.state.name}, not IDLE (after {timeout_s:g} s)")
 
     # ------------------------------------------------------------------ commands
     def _command(self, offset: Offset, accept: Callable[[Frame], bool] | None = None,

@@ -243,17 +243,19 @@ class Conversation:
                 assert a.session_id != b.session_id
                 a.preflight()
                 a.take()
-                with pytest.raises(BenchBusy, match="in use"):
-                    b.preflight()
                 stop = threading.Event()
 
-                def keep_alive() -> None:
+                def keep_alive() -> None:  # host a stays alive (heartbeats) meanwhile
                     while not stop.is_set():
                         a.pump(0.02)
 
                 t = threading.Thread(target=keep_alive, daemon=True)
                 t.start()
                 try:
+                    t0 = time.monotonic()
+                    with pytest.raises(BenchBusy, match="in use by session"):
+                        b.preflight(timeout_s=2.0)
+                    assert time.monotonic() - t0 < 2.0 + 0.5 * SLACK
                     with pytest.raises(BenchBusy):
                         b.take()
                     assert ep.session_owner == a.session_id
@@ -262,6 +264,25 @@ class Conversation:
                     stop.set()
                     t.join()
                 a.release()
+        finally:
+            for bus in (bench_bus, host_a, host_b):
+                bus.shutdown()
+
+    def test_new_host_waits_out_a_dead_hosts_lease(self, make_bus, cfg) -> None:
+        """A tuner that died holding the bench: its lease runs out, the next one gets the bench
+        within its pre-flight (no manual wait before --resume)."""
+        bench_bus, host_a, host_b = make_bus(), make_bus(), make_bus()
+        try:
+            with emulated_bench(bench_bus, cfg, SETTINGS) as ep:
+                a = self.client(host_a, cfg, lease_s=1.0)
+                a.take()  # ... and a dies: no more heartbeats
+                b = self.client(host_b, cfg)
+                t0 = time.monotonic()
+                info = b.preflight(timeout_s=5.0)
+                assert info.session_owner == 0 and 0.5 < time.monotonic() - t0 < 5.0
+                b.take()
+                assert ep.session_owner == b.session_id
+                b.release()
         finally:
             for bus in (bench_bus, host_a, host_b):
                 bus.shutdown()

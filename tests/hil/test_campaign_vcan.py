@@ -223,7 +223,7 @@ def test_tuner_killed_and_resumed(tmp_path: Path) -> None:
         assert killed_after is not None, f"tuner finished or never got there: {proc.poll()}"
         before = _evaluations(out)
         assert 6 <= len(before) < 18
-        time.sleep(1.5 * SLACK)  # the benches' watchdogs/leases drop the dead tuner's session
+        # resume at once: the pre-flight waits until the dead tuner's leases ran out
         res = _tune(camp, out, "--resume")
         assert res.returncode == 0, res.stdout + res.stderr
     finally:
