@@ -22,17 +22,31 @@ class _BenchActorImpl:
                  policy: dict) -> None:
         from hil.runner import BenchRunner, RetryPolicy
 
-        self.runner = BenchRunner(name, base_id=base_id, config_hash=config_hash, bus_config=bus_config,
-                                  run_dir=run_dir, policy=RetryPolicy(**policy))
+        self.name = name
+        self.init_error = ""
+        self.runner = None
+        try:
+            self.runner = BenchRunner(name, base_id=base_id, config_hash=config_hash, bus_config=bus_config,
+                                      run_dir=run_dir, policy=RetryPolicy(**policy))
+        except ValueError as exc:  # the bus does not open: reported by preflight, not as a dead actor
+            self.init_error = str(exc)
+
+    def _need_runner(self):
+        if self.runner is None:
+            from hil.client import BenchUnreachable
+
+            raise BenchUnreachable(f"bench {self.name}: {self.init_error}")
+        return self.runner
 
     def preflight(self) -> dict:
-        return self.runner.preflight()
+        return self._need_runner().preflight()
 
     def run_candidate(self, candidate_id: str, params: dict, jobs: list) -> list:
-        return self.runner.run_candidate(candidate_id, params, jobs)
+        return self._need_runner().run_candidate(candidate_id, params, jobs)
 
     def close(self) -> None:
-        self.runner.close()
+        if self.runner is not None:
+            self.runner.close()
 
 
 def bench_actor_class() -> Any:
