@@ -78,6 +78,8 @@ class BenchCounters:
     watchdog_aborts: int = 0
     host_aborts: int = 0
     uploads: int = 0
+    send_errors: int = 0
+    last_send_error: str = ""
     last_malformed: str = ""
     errors: dict[str, int] = field(default_factory=dict)
 
@@ -166,7 +168,13 @@ class BenchEndpoint:
 
     # ------------------------------------------------------------------ sending
     def _send(self, msgs: list[can.Message]) -> None:
-        send_all(self.bus, msgs, gap_s=self.upload_gap_s)
+        """Send; a bus that refuses (bus off, TX queue full beyond the retry) is counted, never
+        fatal - the host's resends and the watchdog cover lost frames."""
+        try:
+            send_all(self.bus, msgs, gap_s=self.upload_gap_s)
+        except can.CanError as exc:
+            self.counters.send_errors += 1
+            self.counters.last_send_error = str(exc)
 
     def _heartbeat(self) -> can.Message:
         return self.codec.encode(

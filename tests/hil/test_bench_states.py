@@ -93,3 +93,25 @@ def test_frames_of_another_bench_in_our_window_are_counted(buses) -> None:
         assert ep.counters.unexpected == 5 and ep.exception is None
         cl = BenchClient(host_bus, config_hash=config_hash(cfg, SETTINGS))
         cl.preflight()
+
+
+def test_bench_survives_its_own_bus_off(buses) -> None:
+    """Sends of the bench fail for a while (bus off): counted, the loop keeps running, and
+    the host's recorded retry gets a verified experiment afterwards."""
+    from tests.hil.test_hil_faults import BusOffBus
+
+    bench_raw, host_bus, _ = buses
+    bench_bus = BusOffBus(bench_raw, 3, 1.5)
+    cfg = short_config()
+    try:
+        with emulated_bench(bench_bus, cfg, SETTINGS) as ep:
+            time.sleep(0.3)
+            runner = BenchRunner("b", base_id=0x100, config_hash=config_hash(cfg, SETTINGS), bus=host_bus)
+            run = runner.run_scenario("g0-i0", GOOD, ScenarioJob(0, 0, 200, 0.02))
+            assert run.status in ("COMPLETE", "RETRIED")
+            assert ep.counters.send_errors > 0 and "bus off" in ep.counters.last_send_error
+            assert ep.exception is None
+            runner.close()
+    finally:
+        bench_bus.inner = can.Bus(interface="virtual", channel="unused-" + uuid.uuid4().hex[:6])
+        bench_bus.shutdown()
