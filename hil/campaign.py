@@ -56,6 +56,18 @@ class Campaign:
         """Read and validate a campaign file (ValueError naming the field)."""
         return cls(*load_campaign(path))
 
+    @classmethod
+    def from_parts(cls, tuning_cfg: Any, hil_table: dict) -> "Campaign":
+        """From a validated tuning config and the raw ``[hil]`` table (for tuning's config
+        hook: ``TuneConfig`` carrying ``[hil]`` as a dict)."""
+        from pydantic import ValidationError
+
+        try:
+            return cls(tuning_cfg, HilConfig.model_validate(hil_table))
+        except ValidationError as exc:
+            err = exc.errors()[0]
+            raise ValueError(f"hil.{'.'.join(str(x) for x in err['loc'])}: {err['msg']}") from None
+
 
 def _policy(hil: HilConfig) -> RetryPolicy:
     return RetryPolicy(**hil.retry.model_dump())
