@@ -19,7 +19,7 @@ from hil.bench_config import BenchSettings
 from hil.params import BenchParams
 from hil.protocol import Limit, Outcome
 from hil.record import MAX_SAMPLES
-from hil.sim_adapter import SimModel
+from hil.sim_adapter import SimModel, initial_xhat
 from hil.sliced_loop import (
     SLICE_CURRENT_LIMIT,
     SLICE_DIVERGED,
@@ -28,7 +28,6 @@ from hil.sliced_loop import (
     run_slice,
 )
 from plant_models.valve import valve_position
-from tuning.closed_loop import initial_xhat
 
 
 class EngineError(ValueError):

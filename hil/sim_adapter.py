@@ -9,6 +9,8 @@ What ``hil`` needs from the tuning side:
 * :meth:`SimModel.simulate` - "run this candidate on this scenario in simulation": the trace
   dict ``t`` [s], ``x_ref`` [%], ``x1`` (true position) [%], ``u`` [%], ``i_coil`` [A] plus
   status, using tuning's own one-call compiled loop (:func:`tuning.closed_loop.simulate`).
+* the compiled per-sample pieces of tuning's loop (``mptsc_decision``, ``observer_update``,
+  ``initial_xhat``) that :mod:`hil.sliced_loop` runs in slices - bit identity by construction;
 * :func:`scenario_metrics` / :func:`result_from_metrics` - objectives and constraints with the
   SAME metric code as the simulation evaluator (:mod:`tuning.metrics`).
 * re-exports of tuning's ``Status``, ``Candidate``, ``EvaluationResult``,
@@ -25,7 +27,15 @@ from typing import Any
 
 import numpy as np
 
-from tuning.closed_loop import STATUS_OK, make_setup, simulate, stack_tables
+from tuning.closed_loop import (  # noqa: F401 (compiled per-sample pieces for hil.sliced_loop)
+    STATUS_OK,
+    initial_xhat,
+    make_setup,
+    mptsc_decision,
+    observer_update,
+    simulate,
+    stack_tables,
+)
 from tuning.config import ConfigError, TuneConfig, load_config, validate_config  # noqa: F401
 from tuning.evaluator import (  # noqa: F401 (re-exports)
     Candidate,

@@ -24,7 +24,7 @@ import numpy as np
 from numba import njit
 
 from plant_models.valve import valve_coil_current, valve_position, valve_step
-from tuning.closed_loop import initial_xhat, mptsc_decision, observer_update
+from hil.sim_adapter import initial_xhat, mptsc_decision, observer_update  # tuning's pieces
 
 #: |y| above which the run counts as diverged (same as tuning.closed_loop.DIVERGED)
 DIVERGED = 1e6
