@@ -102,8 +102,32 @@ def print_summary(summaries) -> None:
     Console(width=160).print(table)
 
 
+def _campaign_config(args) -> str | None:
+    """The config path if this is a HIL campaign (a config with a [hil] table), else None."""
+    import tomllib
+
+    if len(args.configs) != 1 or not Path(args.configs[0]).is_file():
+        return None
+    with open(args.configs[0], "rb") as fh:
+        data = tomllib.load(fh)
+    if "hil" not in data:
+        return None
+    unsupported = [flag for flag, value in (("--sweep", args.sweep), ("--seed-params", args.seed_params),
+                                            ("--ray-address", args.ray_address)) if value]
+    if unsupported:
+        raise ValueError(f"{unsupported[0]}: not available for a HIL campaign ({args.configs[0]})")
+    return args.configs[0]
+
+
 def run(args) -> int:
     import os
+
+    campaign = _campaign_config(args)
+    if campaign is not None:  # the same tuner, store and resume, candidates run on the benches
+        from hil.campaign import run_campaign_cli
+
+        return run_campaign_cli(argparse.Namespace(config=campaign, out=args.out, resume=args.resume,
+                                                   force=args.force, quiet=args.quiet))
 
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")  # before numpy loads: tiny matrices, shared cores

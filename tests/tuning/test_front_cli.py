@@ -174,3 +174,4 @@ def test_report_of_a_real_run_in_headless_chromium(run_dir, tmp_path):
         stored = trace[scenario]["x1"][decimation_indices(trace[scenario]["x1"].size)]
         np.testing.assert_allclose(next(s["y"] for s in shown if s["name"] == f"{scenario} x1"), stored)
         page.screenshot(path=str(tmp_path / "report.png"), full_page=True)
+
