@@ -44,6 +44,12 @@ def front_view(reader: RunReader, sort_by: str = "rise_time_s") -> FrontView:
     robust: dict[str, list[dict[str, str]]] = {}
     for entry in reader.robustness():
         robust.setdefault(entry.get("id", ""), []).append(entry)
+    for row in rows:  # robustness columns: worst case over validation and perturbed plants
+        cases = robust.get(str(row["id"]))
+        if cases:
+            for name in OBJECTIVE_NAMES:
+                row[f"worst_{name}"] = max(float(c[name]) for c in cases)
+            row["robust_feasible"] = all(c.get("feasible") in ("1", "True", "true") for c in cases)
     return FrontView(reader.name, rows, knee_id, hv, None if ref is None else ref.tolist(),
                      len(archive.ids), robust)
 

@@ -78,19 +78,27 @@ def _show(args: argparse.Namespace) -> int:
     from rich.table import Table
 
     table = Table(title=f"{view.run}: {len(view.rows)} front members of {view.n_evaluations} evaluations")
-    names = [k for k in (view.rows[0] if view.rows else {}) if k not in ("knee", "status")]
+    names = [k for k in (view.rows[0] if view.rows else {})
+             if k not in ("knee", "status", "robust_feasible") and not k.startswith("g_")]
     for name in names:
         table.add_column(name, justify="right")
     table.add_column("knee")
+    robust = any("robust_feasible" in row for row in view.rows)
+    if robust:
+        table.add_column("robust")
     for row in view.rows:
-        table.add_row(*[row[n] if isinstance(row[n], str) else f"{row[n]:.4g}" for n in names],
-                      "*" if row.get("knee") else "")
+        cells = [row[n] if isinstance(row[n], str) else f"{row[n]:.4g}" for n in names if n in row]
+        cells.append("*" if row.get("knee") else "")
+        if robust:
+            cells.append({True: "yes", False: "no"}.get(row.get("robust_feasible"), "-"))
+        table.add_row(*cells)
     console = Console(width=None if sys.stdout.isatty() else 200)
     console.print(table)
     if view.hypervolume is not None:
         console.print(f"hypervolume {view.hypervolume:.6g} (reference point {view.reference_point})")
-    if view.robustness:
-        console.print(f"robustness rows for {len(view.robustness)} members in robustness.csv")
+    if robust:
+        console.print("worst_*: worst case over the validation scenarios and perturbed plants "
+                      "(robustness.csv); robust: feasible in all of them")
     return 0
 
 

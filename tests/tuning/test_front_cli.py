@@ -175,3 +175,23 @@ def test_report_of_a_real_run_in_headless_chromium(run_dir, tmp_path):
         np.testing.assert_allclose(next(s["y"] for s in shown if s["name"] == f"{scenario} x1"), stored)
         page.screenshot(path=str(tmp_path / "report.png"), full_page=True)
 
+
+
+def test_show_adds_worst_case_robustness_columns(run_dir, tmp_path):
+    import shutil
+
+    copy = tmp_path / "run"
+    shutil.copytree(run_dir, copy)
+    doc = json.loads(mptsc("front", "show", copy, "--json").stdout)
+    member = doc["front"][0]["id"]
+    (copy / "robustness.csv").write_text(
+        "id,case,rise_time_s,settling_time_s,overshoot_pct,feasible\n"
+        f"{member},validation,1.5,2.0,3.0,1\n{member},spring-10%,2.5,1.0,0.5,0\n"
+    )
+    rows = {r["id"]: r for r in json.loads(mptsc("front", "show", copy, "--json").stdout)["front"]}
+    assert (rows[member]["worst_rise_time_s"], rows[member]["worst_settling_time_s"],
+            rows[member]["worst_overshoot_pct"]) == (2.5, 2.0, 3.0)
+    assert rows[member]["robust_feasible"] is False
+    assert all("worst_rise_time_s" not in r for cid, r in rows.items() if cid != member)
+    table = mptsc("front", "show", copy)
+    assert table.returncode == 0 and "robust" in table.stdout
