@@ -10,6 +10,9 @@ mid-experiment leaves a ``STARTED`` row; :meth:`Journal.close_stale` marks those
 ``INTERRUPTED`` on resume. A finished attempt (COMPLETE, RETRIED or CANDIDATE_FAULT) whose candidate,
 scenario and float32 parameters match is reused on resume instead of being run again
 (:meth:`Journal.reusable`) - experiments are neither lost nor silently repeated.
+
+Screening decisions are journaled too, as rows with ``scenario_index = -1``, bench
+``"screening"`` and status ``SCREENED_OUT`` (the reason in ``detail``; no physical experiment).
 """
 
 from __future__ import annotations
