@@ -44,6 +44,7 @@ from hil.protocol import (
     BenchState,
     Codec,
     ErrorCode,
+    HEARTBEAT_S,
     ForeignFrame,
     Frame,
     FrameError,
@@ -56,7 +57,6 @@ from hil.record import SAMPLE_RATE_HZ, RecordError, encode_record
 from hil.session import Lease
 from hil.upload import UploadSender
 
-HEARTBEAT_S = 0.1
 #: commands carrying a seq whose replies are cached for idempotent repeats
 _SEQ_COMMANDS = frozenset({Offset.TAKE, Offset.RELEASE, Offset.START, Offset.ABORT, Offset.UPLOAD_DONE})
 _HOST_OFFSETS = frozenset(o for o in Offset if o < Offset.BENCH_HEARTBEAT)

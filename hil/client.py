@@ -35,6 +35,7 @@ from hil.protocol import (
     BenchState,
     Codec,
     ErrorCode,
+    HEARTBEAT_S,
     ForeignFrame,
     Frame,
     FrameError,
@@ -47,7 +48,6 @@ from hil.record import BYTES_PER_SAMPLE
 from hil.session import new_session_id
 from hil.upload import UploadError, UploadReceiver
 
-HEARTBEAT_S = 0.1
 _F32 = struct.Struct("<f")
 #: socketcan error class bit "bus off" in an error frame's id (linux/can/error.h CAN_ERR_BUSOFF)
 CAN_ERR_BUSOFF = 0x40

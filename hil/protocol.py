@@ -26,6 +26,8 @@ DEFAULT_BASE_ID = 0x100
 ID_SPAN = 0x20  # offsets 0x00..0x1F belong to one bench
 MAX_STD_ID = 0x7FF
 PAYLOAD_LEN = 8
+#: heartbeat period of both sides in s (PROTOCOL.md: timing)
+HEARTBEAT_S = 0.1
 
 
 class Offset(IntEnum):
