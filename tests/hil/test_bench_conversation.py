@@ -60,6 +60,14 @@ class Conversation:
 
     # ------------------------------------------------------------------ tests
     def test_full_conversation_equals_simulation(self, make_bus, cfg, sim) -> None:
+        # The in-process simulations come first: the host renews its lease only while it talks
+        # to the bench, and a first simulation may spend seconds compiling (cold numba cache).
+        expected = {}
+        for sid in (0, 1):
+            sc = sim.scenario_table()[sid]
+            p32 = params_of(GOOD, sid).as_float32()
+            expected[sid] = sim.simulate({"q11": p32.q11, "q22": p32.q22, "zeta": p32.zeta,
+                                          "lambda": p32.lam, "t_p": p32.t_p}, sc)
         bench_bus, host_bus = make_bus(), make_bus()
         try:
             with emulated_bench(bench_bus, cfg, SETTINGS) as ep:
@@ -68,22 +76,11 @@ class Conversation:
                 assert info.state is BenchState.IDLE and info.session_owner == 0
                 cl.take()
                 assert ep.session_owner == cl.session_id
+                measured = {}
                 for sid in (0, 1):
                     sc = sim.scenario_table()[sid]
-                    bp = params_of(GOOD, sid)
-                    m = run_experiment(cl, bp, sim.n_steps(sc), result_timeout_s=5.0 * SLACK)
-                    assert m.outcome is Outcome.COMPLETE and m.n_samples == sim.n_steps(sc)
-                    p32 = bp.as_float32()
-                    tr = sim.simulate({"q11": p32.q11, "q22": p32.q22, "zeta": p32.zeta,
-                                       "lambda": p32.lam, "t_p": p32.t_p}, sc)
-                    want = encode_record({k: tr[k] for k in ("x_ref", "x1", "u", "i_coil")})
-                    assert m.record == want  # exactly the simulation, to the wire resolution
-                    # so the objectives agree: same metric code on the same (quantised) numbers
-                    mh, _ = sim.scenario_metrics(m.channels, sc)
-                    ms, _ = sim.scenario_metrics(decode_record(want, m.n_samples), sc)
-                    assert np.array_equal(mh, ms)
-                    mf, _ = sim.scenario_metrics(tr, sc)  # unquantised: within a sample / LSB
-                    assert abs(mh[0] - mf[0]) <= 2e-4 and abs(mh[2] - mf[2]) < 0.1
+                    measured[sid] = run_experiment(cl, params_of(GOOD, sid), sim.n_steps(sc),
+                                                   result_timeout_s=5.0 * SLACK)
                 assert ep.state is BenchState.IDLE
                 cl.release()
                 time.sleep(0.05 * SLACK)
@@ -92,6 +89,18 @@ class Conversation:
         finally:
             bench_bus.shutdown()
             host_bus.shutdown()
+        for sid, m in measured.items():
+            sc = sim.scenario_table()[sid]
+            assert m.outcome is Outcome.COMPLETE and m.n_samples == sim.n_steps(sc)
+            tr = expected[sid]
+            want = encode_record({k: tr[k] for k in ("x_ref", "x1", "u", "i_coil")})
+            assert m.record == want  # exactly the simulation, to the wire resolution
+            # so the objectives agree: same metric code on the same (quantised) numbers
+            mh, _ = sim.scenario_metrics(m.channels, sc)
+            ms, _ = sim.scenario_metrics(decode_record(want, m.n_samples), sc)
+            assert np.array_equal(mh, ms)
+            mf, _ = sim.scenario_metrics(tr, sc)  # unquantised: within a sample / LSB
+            assert abs(mh[0] - mf[0]) <= 2e-4 and abs(mh[2] - mf[2]) < 0.1
 
     def test_limit_abort_is_candidate_fault(self, make_bus, cfg, sim) -> None:
         bench_bus, host_bus = make_bus(), make_bus()
