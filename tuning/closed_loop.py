@@ -113,13 +113,16 @@ def initial_xhat(obs_n, eq1, input_rate, start, x_op, u0, u_op):  # pragma: no c
     return xhat
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def mptsc_decision(tables, work, z, x_f, xhat, state, u, ref, eq1, x_op, u_op, observer_on,
                    input_rate, u_min, u_max, dt):  # pragma: no cover - compiled
     """One MPTSC sample: form the controller state z = [x̂ (or x), u] and the target
     x_f = (ref − x_op) eq1 (scratch arrays z, x_f of shape (pc,)), choose the input (rate) and
-    return the new input u (input-rate: integrated over dt and clipped). Shared by the
-    simulation loop and the bench emulator's sliced loop, so both compute the same bits."""
+    return the new input u (input-rate: integrated over dt and clipped). The bench emulator's
+    sliced loop calls it; :func:`_run_one` spells the same steps out inline, because a call
+    boundary here costs about a quarter of the loop's speed (numba reference-counts the ~20
+    arrays passed on every call, and inline="always" did not win it back).
+    tests/hil/test_emulator_equivalence.py checks that both give the same bits."""
     pc = eq1.shape[0]
     pm = pc - 1 if input_rate else pc
     for i in range(pc):
@@ -136,7 +139,7 @@ def mptsc_decision(tables, work, z, x_f, xhat, state, u, ref, eq1, x_op, u_op, o
     return v
 
 
-@njit(cache=True, inline="always")
+@njit(cache=True)
 def observer_update(xhat, new, obs_Phi, obs_Gamma, obs_L, y, u, x_op, u_op):  # pragma: no cover
     """Predictor-form Luenberger update in place: x̂ ← Φ x̂ + Γ (u − u_op) + L ((y − x_op) − x̂₁)."""
     po = xhat.shape[0]
@@ -160,6 +163,7 @@ def _run_one(
 ):  # pragma: no cover - compiled
     po = obs_Phi.shape[0]  # observer states (model states, + input disturbance if any)
     pc = eq1.shape[0]  # controller states
+    pm = pc - 1 if input_rate else pc  # model states
     z = np.zeros(pc)
     x_f = np.zeros(pc)
     xhat = initial_xhat(po, eq1, input_rate, start, x_op, u0, u_op)
@@ -171,8 +175,20 @@ def _run_one(
         if use_pid:
             u = pid_step(pid_gains, pid_state, ref, y, dt, u_min, u_max)
         else:
-            u = mptsc_decision(tables, work, z, x_f, xhat, state, u, ref, eq1, x_op, u_op,
-                               observer_on, input_rate, u_min, u_max, dt)
+            for i in range(pc):
+                x_f[i] = (ref - x_op) * eq1[i]
+            for i in range(pm):
+                z[i] = xhat[i] if observer_on else state[i]
+            if input_rate:
+                z[pm] = u - u_op
+                if po > pm:
+                    z[pm] += xhat[pm]
+            idx = select_index(tables, z, x_f, work)
+            v = tables.inputs[idx]
+            if input_rate:
+                u = min(max(u + v * dt, u_min), u_max)
+            else:
+                u = v
         j = k - n_pre
         if j >= 0:
             y_out[j] = y
@@ -181,7 +197,14 @@ def _run_one(
             aux_out[j] = plant_aux(plant_kind, plant_params, state)
             for i in range(po):
                 xhat_out[j, i] = xhat[i]
-        observer_update(xhat, new, obs_Phi, obs_Gamma, obs_L, y, u, x_op, u_op)
+        innovation = (y - x_op) - xhat[0]
+        for i in range(po):
+            s = obs_Gamma[i] * (u - u_op) + obs_L[i] * innovation
+            for m in range(po):
+                s += obs_Phi[i, m] * xhat[m]
+            new[i] = s
+        for i in range(po):
+            xhat[i] = new[i]
         y = plant_step(plant_kind, plant_params, state, u)
         if not (abs(y) < DIVERGED) or not math.isfinite(xhat[0]) or not (abs(xhat[0]) < 1e12):
             if j >= 0:
