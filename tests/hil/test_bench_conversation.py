@@ -29,6 +29,9 @@ SETTINGS = BenchSettings(sensor_noise=False)
 IN_UML = os.environ.get("MPTSC_IN_UML") == "1"
 #: one-CPU UML guest: give the threads more slack
 SLACK = 3.0 if IN_UML else 1.0
+#: pause between bursts of 8 garbage frames: ~4,000 frames/s here, ~800 frames/s on the
+#: one-CPU user-mode-Linux guest, where a faster spam starves the emulator and host threads
+GARBAGE_PERIOD_S = 0.01 if IN_UML else 0.002
 
 
 class Conversation:
@@ -148,7 +151,7 @@ class Conversation:
                         noise.send(m)
                     except can.CanError:
                         pass
-                time.sleep(0.002)
+                time.sleep(GARBAGE_PERIOD_S)
 
         try:
             with emulated_bench(bench_bus, cfg, SETTINGS) as ep:
