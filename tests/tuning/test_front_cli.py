@@ -122,7 +122,8 @@ def test_verify_on_the_simulator(run_dir):
 
 
 def test_show_on_a_run_still_being_written(tmp_path):
-    cfg = write_config(tmp_path / "long.toml", **{"algorithm.pop_size": 12, "algorithm.n_gen": 40,
+    # far more generations than the test waits for: the run is killed once read twice
+    cfg = write_config(tmp_path / "long.toml", **{"algorithm.pop_size": 12, "algorithm.n_gen": 5000,
                                                   "robustness.enabled": False})
     out = tmp_path / "live"
     proc = subprocess.Popen([sys.executable, "-m", "mptsc", "tune", str(cfg), "--out", str(out),
