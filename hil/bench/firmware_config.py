@@ -163,7 +163,6 @@ def bench_c_sources(config_path: str | Path) -> dict[str, str]:
         "BCFG_BASE_ID": f"0x{ecfg.base_id:03X}", "BCFG_CONFIG_HASH": f"0x{chash:08X}u",
         "BCFG_DBC_HASH": f"0x{dhash:08X}u",
         "BCFG_ADAPTIVE": int(s.pattern[0] > 0), "BCFG_SHIFT_BOUNDS": int(bool(s.shift_bounds)),
-        "BCFG_RAMP_POINTS": int(s.ramp_points),
     }
     header = head + "#ifndef BENCH_CONFIG_H\n#define BENCH_CONFIG_H\n" + "".join(
         f"#define {k} {v}\n" for k, v in macros.items()) + "#endif\n"
@@ -175,6 +174,7 @@ def bench_c_sources(config_path: str | Path) -> dict[str, str]:
         "thresholds": _array(s.thresholds if s.thresholds.size else np.zeros(1)),  # C: no empty arrays
         "inputs": _array(s.inputs), "pattern": _array(s.pattern),
         "x_min": _array(s.x_min), "x_max": _array(s.x_max), "eq1": _array(s.eq1_set),
+        "ramp_points": _int_array(s.ramp_points),
         "q_diag": _array(s.q_diag), "active": _int_array(s.active), "r": _hex(s.r),
         "u_min": _hex(s.u_min), "u_max": _hex(s.u_max), "x_op": _hex(s.x_op), "u_op": _hex(s.u_op),
         "dt": _hex(s.dt), "u_ss_gain": _hex(u_ss_gain), "obs_Phi": _array(s.obs_Phi),

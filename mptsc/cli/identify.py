@@ -3,14 +3,14 @@
 
     mptsc identify --trace TRACE.npz --area small --out configs/my_model.toml
     mptsc identify --valve configs/valve_4wrpeh6.toml --area large --seed 1 --out model.toml
-    mptsc identify --areas small,large --thresholds 20 --out configs/valve_models.toml
+    mptsc identify --areas small,large --thresholds 40 --out configs/valve_models.toml
 
 With ``--areas`` (simulated valve) one model per area goes into ONE model-set file, scheduled
 per sample by the remaining step |x_ref - x̂1| against ``--thresholds`` (% stroke; see
 :mod:`plant_models.identification.model_set`); with ``--trace`` give one trace per area
 (``--trace small.npz,large.npz --areas small,large``); with ``--models`` already identified model
 files are put together (``--models configs/valve_model_small.toml,configs/valve_model_large.toml
---thresholds 20``, how configs/valve_models.toml was written).
+--thresholds 40``, how configs/valve_models.toml was written).
 
 A thin wrapper over :mod:`plant_models.identification.fitting` (``record_identification_trace``,
 ``identify_from_trace``, ``save_linear_model``).

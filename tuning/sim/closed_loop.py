@@ -381,9 +381,9 @@ class LoopSetup:
     #: 0's linear holding input there (G,) [%] (:func:`feedforward`); empty: none
     ff_x: np.ndarray
     ff_u: np.ndarray
-    #: prediction points over which a candidate rate acts before its input is held
-    #: (mptsc.prediction.ramp_then_hold); 0: the whole horizon
-    ramp_points: int = 0
+    #: per local model (M,): prediction points over which a candidate rate acts before its input
+    #: is held (mptsc.prediction.ramp_then_hold); 0: the whole horizon; empty: 0 for every model
+    ramp_points: tuple[int, ...] = ()
 
     @property
     def n_models(self) -> int:
@@ -463,7 +463,7 @@ def make_setup(cfg, model_A, model_B, plant_kind, x_op=0.0, u_op=0.0, extra_mode
         shift_bounds=bool(c.bound_applied_input and c.input_rate and cfg.observer.disturbance),
         ctrl_models=ctrl_models, eq1_set=np.ascontiguousarray(np.array(eq_rows, float)),
         thresholds=np.asarray(thresholds, dtype=np.float64).reshape(-1),
-        ff_x=ff_x, ff_u=ff_u, ramp_points=c.ramp_points,
+        ff_x=ff_x, ff_u=ff_u, ramp_points=c.ramp_points_per_model(len(ctrl_models)),
     )
 
 
@@ -484,8 +484,8 @@ def candidate_tables(setup: LoopSetup, prm: dict, model: int = 0) -> ControllerT
     pc = setup.ctrl_A.shape[0]
     ctrl_A, ctrl_B = setup.ctrl_models[model]
     phi, gamma = prediction_matrices(ctrl_A, ctrl_B, float(prm["t_p"]), setup.n_points, setup.prediction)
-    if setup.ramp_points:
-        gamma = ramp_then_hold(gamma, setup.ramp_points)
+    if setup.ramp_points and setup.ramp_points[model]:
+        gamma = ramp_then_hold(gamma, setup.ramp_points[model])
     q = setup.q_diag.copy()
     q[0] = prm["q11"]
     q[1] = prm["q22"]

@@ -78,8 +78,10 @@ class ControllerConfig(StrictModel):
     #: input-rate form: the number of prediction points over which a candidate rate is held before
     #: the input it reached is held (mptsc.prediction.ramp_then_hold); 0: the rate held over the
     #: whole horizon (the paper's). With 1 the input bound binds at the first point, not at t_p,
-    #: so the input may approach its bound n_points times faster
-    ramp_points: int = Field(default=0, ge=0)
+    #: so the input may approach its bound n_points times faster. A list gives one value per
+    #: local model in the model set's order (e.g. [0, 1]: the held rate near the target, the
+    #: ramp on the large steps); its length must equal the number of models
+    ramp_points: int | list[int] = 0
     #: input-rate form with the disturbance observer: the controller state is u + d (the
     #: effective input); true moves its bounds by the estimate d every sample so that
     #: [u_min, u_max] bounds the applied u (false: the paper-faithful bound on u + d)
@@ -89,6 +91,16 @@ class ControllerConfig(StrictModel):
     #: minus the linear model's, so the disturbance state carries only the residual
     #: (tuning.sim.closed_loop.feedforward); false: the paper's linear model alone
     static_map_feedforward: bool = False
+
+    def ramp_points_per_model(self, n_models: int) -> tuple[int, ...]:
+        """``ramp_points`` as one value per local model (n_models >= 1); a list must have one
+        value per model (ConfigError naming the field otherwise)."""
+        if not isinstance(self.ramp_points, list):
+            return (self.ramp_points,) * n_models
+        if len(self.ramp_points) != n_models:
+            raise ConfigError(f"controller.ramp_points: {len(self.ramp_points)} values for {n_models} local "
+                              f"model(s); give one per model of the model set, or one integer for all")
+        return tuple(self.ramp_points)
 
     @field_validator("q_diag")
     @classmethod
@@ -105,10 +117,12 @@ class ControllerConfig(StrictModel):
             raise ValueError("v_min must be < v_max")
         if self.static_map_feedforward and not self.input_rate:
             raise ValueError("static_map_feedforward: needs input_rate = true")
-        if self.ramp_points > 0 and not self.input_rate:
+        ramps = self.ramp_points if isinstance(self.ramp_points, list) else [self.ramp_points]
+        if not ramps or any(n < 0 or n > self.n_points for n in ramps):
+            raise ValueError(f"ramp_points: every value must be within 0 .. n_points = {self.n_points}"
+                             f" (got {self.ramp_points})")
+        if any(ramps) and not self.input_rate:
             raise ValueError("ramp_points: needs input_rate = true")
-        if self.ramp_points > self.n_points:
-            raise ValueError(f"ramp_points: must be <= n_points = {self.n_points} (got {self.ramp_points})")
         if self.input_set == "adaptive" and (self.n_fine % 2 == 0 or self.n_fine > self.n_u - 2):
             raise ValueError(f"n_fine must be odd and <= n_u - 2 = {self.n_u - 2} (got {self.n_fine})")
         return self

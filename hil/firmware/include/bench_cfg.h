@@ -30,15 +30,6 @@
 #endif
 #define BCFG_N_THRESH (BCFG_N_MODELS > 1 ? BCFG_N_MODELS - 1 : 1) /* C has no empty arrays */
 
-/* controller.ramp_points: a candidate rate acts for the first BCFG_RAMP_POINTS prediction points,
- * then the input is held (mptsc.prediction.ramp_then_hold); 0: over the whole horizon */
-#ifndef BCFG_RAMP_POINTS
-#define BCFG_RAMP_POINTS 0
-#endif
-#if BCFG_RAMP_POINTS < 0 || BCFG_RAMP_POINTS > BCFG_NP
-#error "BCFG_RAMP_POINTS must be within 0 .. BCFG_NP"
-#endif
-
 typedef struct bench_cfg {
     /* controller model of each local model (input-rate form if BCFG_INPUT_RATE) */
     double ctrl_A[BCFG_N_MODELS][BCFG_PC][BCFG_PC];
@@ -48,6 +39,9 @@ typedef struct bench_cfg {
     double pattern[5];               /* adaptive set [n_coarse, step, lo, hi, ratio] (BCFG_ADAPTIVE) */
     double x_min[BCFG_PC], x_max[BCFG_PC]; /* state box, +-HUGE_VAL where unbounded */
     double eq1[BCFG_N_MODELS][BCFG_PC]; /* equilibrium per unit x1 ([x, u_ss]) of each model */
+    /* controller.ramp_points of each model: a candidate rate acts for the first n prediction
+     * points, then the input is held (mptsc.prediction.ramp_then_hold); 0: the whole horizon */
+    int ramp_points[BCFG_N_MODELS];
     double q_diag[BCFG_PC];          /* Q diagonal; entries 0 and 1 replaced by q11, q22 */
     int active[BCFG_M];              /* rows of the weight factor F */
     double r, u_min, u_max, x_op, u_op, dt;

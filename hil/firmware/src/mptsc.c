@@ -51,16 +51,17 @@ int mptsc_build_tables(mptsc_tables_t *t, int model, double q11, double q22, dou
 {
     const int p = BCFG_PC;
     double q[BCFG_PC], umax = 0.0;
-    int l, i, k, row;
+    int l, i, k, row, ramp;
     if (model < 0 || model >= BCFG_N_MODELS) return -1;
     if (!(t_p > 0.0) || !isfinite(t_p)) return -1;
     if (prediction(t, model, t_p) != 0) return -1;
-#if BCFG_RAMP_POINTS > 0
-    /* ramp_points: Gamma_l - Gamma_(l - n) (mptsc.prediction.ramp_then_hold); from the last point
-       down, so every Gamma_(l - n) read is still the held-rate one */
-    for (l = BCFG_NP - 1; l >= BCFG_RAMP_POINTS; --l)
-        for (i = 0; i < p; ++i) t->gamma[l][i] -= t->gamma[l - BCFG_RAMP_POINTS][i];
-#endif
+    /* ramp_points (n > 0): Gamma_l - Gamma_(l - n) (mptsc.prediction.ramp_then_hold); from the
+       last point down, so every Gamma_(l - n) read is still the held-rate one */
+    ramp = bench_cfg.ramp_points[model];
+    if (ramp < 0 || ramp > BCFG_NP) return -1;
+    if (ramp > 0)
+        for (l = BCFG_NP - 1; l >= ramp; --l)
+            for (i = 0; i < p; ++i) t->gamma[l][i] -= t->gamma[l - ramp][i];
     for (i = 0; i < p; ++i) q[i] = bench_cfg.q_diag[i];
     q[0] = q11;
     q[1] = q22;

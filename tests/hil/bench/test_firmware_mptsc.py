@@ -66,9 +66,10 @@ def setup2():
 
 @pytest.fixture(scope="module")
 def ramp_config(tmp_path_factory):
-    """The one-model variant with ``controller.ramp_points = 2`` (rate for two points, then held)."""
+    """The two-model config with ``controller.ramp_points = [2, 0]`` (model 0: the rate for two
+    points, then held; model 1: the rate held over the horizon)."""
     path = tmp_path_factory.mktemp("ramp") / "ramp.toml"
-    path.write_text(f'extends = "{ONE_MODEL_CONFIG}"\n[controller]\nramp_points = 2\n')
+    path.write_text(f'extends = "{TWO_MODEL_CONFIG}"\n[controller]\nramp_points = [2, 0]\n')
     return path
 
 
@@ -162,8 +163,9 @@ def test_tables_match_candidate_tables(request, models: str) -> None:
     with ramp_points, whose Γ differs from the held rate's)."""
     suffix = {"one": "1", "two": "2", "ramp": "_ramp"}[models]
     lib, setup = request.getfixturevalue(f"lib{suffix}"), request.getfixturevalue(f"setup{suffix}")
-    assert lib.mptsc_n_models() == setup.n_models == (2 if models == "two" else 1)
-    assert setup.ramp_points == (2 if models == "ramp" else 0)
+    assert lib.mptsc_n_models() == setup.n_models == (1 if models == "one" else 2)
+    if models != "two":
+        assert setup.ramp_points == {"one": (0,), "ramp": (2, 0)}[models]
     rng = np.random.default_rng(2)
     n_p, pc, m = setup.n_points, setup.ctrl_A.shape[0], setup.active.size
     for k in range(50):
@@ -240,7 +242,7 @@ def _two_model_states(setup, rng: np.random.Generator, n: int) -> tuple[np.ndarr
     (tuning.sim.closed_loop.schedule_index on (ref - x_op, x̂1)); targets x_f of that model."""
     z, _ = _states(setup, rng, n)
     ref = rng.uniform(-100, 100, n)
-    near = rng.random(n) < 0.2  # a fifth just at a switch point: |ref - x_op - x̂1| = 20 % (+- a few ulp)
+    near = rng.random(n) < 0.2  # a fifth just at a switch point: |ref - x_op - x̂1| = T (+- a few ulp)
     sign = rng.choice([-1.0, 1.0], n)
     z[near, 0] = (ref[near] - setup.x_op) - sign[near] * (setup.thresholds[0] + rng.integers(-2, 3, near.sum())
                                                          * np.spacing(setup.thresholds[0]))
@@ -250,13 +252,14 @@ def _two_model_states(setup, rng: np.random.Generator, n: int) -> tuple[np.ndarr
 
 
 def test_schedule_picks_the_documented_model(lib2, setup2) -> None:
-    """Hand-made states: model 0 (small area) while |x_ref - x̂1| < 20 % stroke, model 1 from 20 %
-    on, both directions (configs/valve_models.toml); and the C rule equals the Python rules on
-    random states, switch points included."""
-    assert list(setup2.thresholds) == [20.0]
-    for ref_dev, x1, want in ((0.0, 0.0, 0), (5.0, -5.0, 0), (19.999, 0.0, 0), (20.0, 0.0, 1), (0.0, 20.0, 1),
-                              (-20.0, 0.0, 1), (80.0, 0.5, 1), (-70.0, -50.5, 0), (-70.0, -50.0, 1),
-                              (np.nextafter(20.0, 0.0), 0.0, 0)):
+    """Hand-made states: model 0 (small area) while |x_ref - x̂1| < T (configs/valve_models.toml's
+    threshold, 40 % stroke), model 1 from T on, both directions; and the C rule equals the Python
+    rules on random states, switch points included."""
+    assert list(setup2.thresholds) == [40.0]
+    t = 40.0
+    for ref_dev, x1, want in ((0.0, 0.0, 0), (5.0, -5.0, 0), (t - 0.001, 0.0, 0), (t, 0.0, 1), (0.0, t, 1),
+                              (-t, 0.0, 1), (80.0, 0.5, 1), (-70.0, -70.0 + t - 0.5, 0), (-70.0, -70.0 + t, 1),
+                              (np.nextafter(t, 0.0), 0.0, 0)):
         assert lib2.mptsc_schedule(ref_dev, x1) == want, (ref_dev, x1)
         assert scheduled_model(setup2.thresholds, ref_dev, x1) == want
     rng = np.random.default_rng(6)

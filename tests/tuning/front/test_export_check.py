@@ -77,7 +77,8 @@ def _single_model_sim(tmp_path):
     """valve_sim.toml with one model (the default's two local models: test_export_of_local_models)."""
     path = tmp_path / "valve_sim_single.toml"
     path.write_text(f'extends = "{REPO / "configs" / "valve_sim.toml"}"\n[model]\n'
-                    f'source = "{REPO / "configs" / "valve_model_small.toml"}"\n')
+                    f'source = "{REPO / "configs" / "valve_model_small.toml"}"\n'
+                    '[controller]\nramp_points = 0\n')  # the default's [0, 1] names two models
     return path
 
 
@@ -88,7 +89,7 @@ def test_export_of_local_models_writes_every_model(tmp_path):
     params = _params_file(tmp_path / "p.toml")
     done = mptsc("export", params, "--config", REPO / "configs" / "valve_sim.toml", "--out", tmp_path / "x.h")
     assert done.returncode == 0, done.stderr
-    assert "local models: 2, scheduled by |x_ref - x_hat1| against 20" in done.stdout
+    assert "local models: 2, scheduled by |x_ref - x_hat1| against 40" in done.stdout
     header = (tmp_path / "x.h").read_text()
     assert "#define MPTSC_N_MODELS 2" in header and "static int mptsc_step_model(int model," in header
     if shutil.which("gcc"):
@@ -108,7 +109,7 @@ def test_check_carries_local_models():
 
     cfg = load_config(REPO / "configs" / "valve_sim.toml")
     check = check_export(cfg, PARAMS)
-    assert check.tables.n_models == 2 and list(check.tables.thresholds) == [20.0]
+    assert check.tables.n_models == 2 and list(check.tables.thresholds) == [40.0]
     assert len(check.model_use) == 2 and min(check.model_use) > 0 and sum(check.model_use) == check.samples
     assert check.loop.target.shape == (2, 4)
     assert check.replay_error < 1e-9 and check.mismatch_rate < 0.01

@@ -31,7 +31,7 @@ def test_adaptive_loop_replays_with_the_numpy_reference(shift, ramp):
     cfg, s, batch, arrays = _loop({
         "controller.input_set": "adaptive", "controller.v_min": -6e5, "controller.v_max": 6e5,
         "controller.bound_applied_input": shift, "observer.kind": "kalman", "controller.ramp_points": ramp})
-    assert s.ramp_points == ramp and s.pattern[4] > 1.0
+    assert s.ramp_points == (ramp,) * s.n_models and s.pattern[4] > 1.0
     n = int(batch.n_steps[0])
     xhat, u = batch.xhat[0, 0, :n], batch.u[0, 0, :n]
     pm = s.model_A.shape[0]
@@ -60,14 +60,20 @@ def test_adaptive_loop_replays_with_the_numpy_reference(shift, ramp):
 
 
 @pytest.mark.parametrize(("overrides", "message"), [
-    ({"controller.ramp_points": 6}, "ramp_points: must be <= n_points = 5"),
+    ({"controller.ramp_points": 6}, r"ramp_points: every value must be within 0 \.\. n_points = 5"),
     ({"controller.ramp_points": -1}, "ramp_points"),
+    ({"controller.ramp_points": [0, 6]}, r"ramp_points: every value must be within 0 \.\. n_points = 5"),
+    ({"controller.ramp_points": []}, "ramp_points"),
+    ({"controller.ramp_points": 1.5}, "ramp_points"),
+    ({"controller.ramp_points": [0, 1, 1]}, "controller.ramp_points: 3 values for 2 local model"),
     ({"controller.ramp_points": 1, "controller.input_rate": False, "observer.disturbance": False},
      "ramp_points: needs input_rate = true"),
 ])
 def test_ramp_points_bad_values_name_the_field(overrides, message):
     from mptsc.errors import ConfigError
     from tuning.search.config import load_config
+    from tuning.search.evaluator import SimulationEvaluator
 
     with pytest.raises(ConfigError, match=message):
-        load_config(REPO / "configs" / "valve_sim.toml", overrides)
+        cfg = load_config(REPO / "configs" / "valve_sim.toml", overrides)
+        SimulationEvaluator(cfg)  # the per-model length is checked against the model set

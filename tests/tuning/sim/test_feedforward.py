@@ -27,7 +27,7 @@ def _evaluator(tmp_path, start, target, duration_s=0.004, ff=True):
     save_model_set(ModelSet(models=[load_linear_model(REPO / "configs" / "valve_model_small.toml")],
                             static_map=MAP), path)
     cfg = load_config(REPO / "configs" / "valve_sim.toml", {
-        "model.source": str(path), "controller.static_map_feedforward": ff,
+        "model.source": str(path), "controller.static_map_feedforward": ff, "controller.ramp_points": 0,
         "scenarios.train": [{"start": start, "target": target, "duration_s": duration_s, "seed": 1,
                              "pressure_bar": 100.0}]})
     return cfg, SimulationEvaluator(cfg)

@@ -32,17 +32,20 @@ def test_no_thresholds_is_the_single_model():
     assert scheduled_model([], 90.0, -90.0) == 0
 
 
-def test_model_set_loop_replays_with_the_numpy_reference():
+@pytest.mark.parametrize("ramps", [[0, 0], [0, 1], [2, 0]])
+def test_model_set_loop_replays_with_the_numpy_reference(ramps):
+    """The scheduled loop's choices against the reference on the scheduled model's own tables,
+    with ``controller.ramp_points`` per model (the rate acts for that model's first points)."""
     from tuning.search.config import load_config
     from tuning.search.evaluator import Candidate, SimulationEvaluator
 
     target = 60.0
     cfg = load_config(REPO / "configs" / "valve_sim.toml", {
-        "model.source": str(MODELS),
+        "model.source": str(MODELS), "controller.ramp_points": ramps,
         "scenarios.train": [{"start": 0.0, "target": target, "duration_s": 0.006, "seed": 1}]})
     ev = SimulationEvaluator(cfg)
     s = ev.setup
-    assert s.n_models == 2 and s.thresholds.size == 1
+    assert s.n_models == 2 and s.thresholds.size == 1 and s.ramp_points == tuple(ramps)
     batch, arrays = ev.simulate([Candidate("c", dict(PARAMS))], cfg.scenarios.train)
     n = int(batch.n_steps[0])
     xhat, u = batch.xhat[0, 0, :n], batch.u[0, 0, :n]
@@ -65,7 +68,8 @@ def test_model_set_loop_replays_with_the_numpy_reference():
         z = np.append(xhat[j, :pm], u_prev - s.u_op + xhat[j, pm])
         x_f = (target - s.x_op) * s.eq1_set[m]
         J, V = reference_costs(A_m, B_m, inputs, z, x_f, t_p=PARAMS["t_p"], n_points=s.n_points, Q=Q, r=s.r,
-                               zeta=PARAMS["zeta"], lam=PARAMS["lambda"], x_min=x_min, x_max=x_max, mode="exact")
+                               zeta=PARAMS["zeta"], lam=PARAMS["lambda"], x_min=x_min, x_max=x_max, mode="exact",
+                               ramp_points=ramps[m])
         v = inputs[reference_choice(J, V)]
         expected = min(max(u_prev + v * s.dt, s.u_min), s.u_max)
         assert u[j] == pytest.approx(expected, abs=1e-9), f"sample {j} (model {m})"
@@ -74,14 +78,15 @@ def test_model_set_loop_replays_with_the_numpy_reference():
 
 
 def test_model_set_changes_the_loop():
-    """With the large model beyond 20 % the trace differs from the single small model's (on the
+    """With the large model beyond 40 % the trace differs from the single small model's (on the
     60 % step down of the emulator test, tests/hil/bench/test_emulator_equivalence.py)."""
     from tuning.search.config import load_config
     from tuning.search.evaluator import Candidate, SimulationEvaluator
 
     sc = {"scenarios.train": [{"start": 60.0, "target": 0.0, "duration_s": 0.03, "seed": 2, "pressure_bar": 200.0}]}
     runs = []
-    for extra in ({"model.source": str(REPO / "configs" / "valve_model_small.toml")}, {"model.source": str(MODELS)}):
+    small = {"model.source": str(REPO / "configs" / "valve_model_small.toml"), "controller.ramp_points": 0}
+    for extra in (small, {"model.source": str(MODELS), "controller.ramp_points": 0}):
         cfg = load_config(REPO / "configs" / "valve_sim.toml", {**sc, **extra})
         ev = SimulationEvaluator(cfg)
         runs.append(ev.simulate([Candidate("c", {"q11": 3.0, "q22": 1e-5, "zeta": 20.0, "lambda": 0.8, "t_p": 0.002})], cfg.scenarios.train)[0].u[0, 0])
