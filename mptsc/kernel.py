@@ -17,7 +17,9 @@ per point with the general path's operations in the general path's order (the C 
 double build repeats that order for m = 2 and is compared bit for bit). The choice scans four
 interleaved candidate lanes and merges them (same index as one scan, see
 :func:`_least_feasible`): one scan's compare-and-select chain cost ~90 ns of a ~410 ns
-step at n_u = 71, n_p = 5.
+step at n_u = 71, n_p = 5. A state box costs one classifying pass over the candidates (the
+feasible inputs form one interval, see :func:`_feasible_interval`), not one pass per point and
+bounded state: ~0.35 instead of ~0.47 µs at n_u = 71, n_p = 5 with the paper's box.
 """
 
 from __future__ import annotations
@@ -122,7 +124,21 @@ def make_workspace(tables: ControllerTables) -> Workspace:
 
 @njit(cache=True, inline="always")
 def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
-    """Fill ``work.costs`` (J_j) and ``work.violation`` (Σ box violation, +inf if non-finite)."""
+    """Fill ``work.costs`` (J_j) and ``work.violation``.
+
+    ``violation[j]`` is 0.0 exactly where the box violation sum of candidate j,
+    Σ_l Σ_(i bounded) max(0, x̂_li − x_max_i, x_min_i − x̂_li), is 0 (with +inf for a prediction
+    that is not finite when the step is not ``safe``), and positive elsewhere: that sum, except
+    in a ``safe`` step (predictions far from overflow) where some candidate has violation 0,
+    where an infeasible candidate's entry is +inf instead of its sum. :func:`choose_index` and
+    :func:`feasible_costs` give the same results either way (they test for 0, and a least-
+    violation choice among candidates including a 0 picks among the zeros); a step without a
+    zero always holds the sums.
+
+    In a ``safe`` step with bounded states the feasible candidates are those inside one input
+    interval (:func:`_feasible_interval`): one classifying pass over the candidates replaces a
+    pass per point and bounded state; candidates within rounding of its ends get the sums.
+    """
     phi = tables.phi
     gamma = tables.gamma
     factor = tables.factor
@@ -156,6 +172,20 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
                 s += factor[q, k] * (b[l, k] - x_f[k])
             z[l, q] = s
 
+    n_b = tables.bounded.shape[0]
+    boxed = safe and n_b > 0
+    in_lo = -math.inf
+    in_hi = math.inf
+    out_lo = -math.inf
+    out_hi = math.inf
+    if boxed:
+        in_lo, in_hi, out_lo, out_hi, derived = _feasible_interval(
+            gamma, tables.x_min, tables.x_max, tables.bounded, b
+        )
+        if not derived:  # nothing claimed: every candidate is in the band
+            in_lo = math.inf
+            out_lo = -math.inf
+            out_hi = math.inf
     effort = work.effort
     for j in range(n_u):
         costs[j] = 0.0
@@ -237,30 +267,142 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
                 u = inputs[j]
                 w = zeta if (a0 + u * g0) * side < 0.0 else 1.0
                 costs[j] += weight * (w * square[j] + effort[j])
-        if safe:
-            for n in range(tables.bounded.shape[0]):
-                i = tables.bounded[n]
-                bl = b[l, i]
-                g = gamma[l, i]
-                lo = tables.x_min[i]
-                hi = tables.x_max[i]
-                for j in range(n_u):
-                    xh = bl + inputs[j] * g
-                    violation[j] += max(0.0, xh - hi, lo - xh)
-        else:
-            for i in range(p):
-                bl = b[l, i]
-                g = gamma[l, i]
-                lo = tables.x_min[i]
-                hi = tables.x_max[i]
-                for j in range(n_u):
-                    xh = bl + inputs[j] * g
-                    if not math.isfinite(xh):
-                        violation[j] = math.inf
-                    elif xh > hi:
-                        violation[j] += xh - hi
-                    elif xh < lo:
-                        violation[j] += lo - xh
+        if boxed and l == n_p - 1:
+            # Candidates inside the interval are feasible (0), finite ones beyond its outer
+            # ends are not (+inf); the others (within rounding of an end, or not finite) are
+            # in the band. counts = number inside + 2^32 number in the band.
+            counts = 0
+            for j in range(n_u):
+                u = inputs[j]
+                inner = (u > in_lo) & (u < in_hi)
+                violation[j] = 0.0 if inner else math.inf
+                beyond = ((u < out_lo) | (u > out_hi)) & (abs(u) < math.inf)
+                counts += (1 if inner else 0) + (0 if (inner | beyond) else _BAND_COUNT)
+            if counts >= _BAND_COUNT or counts == 0:
+                # A candidate in the band, or none feasible (the least-violation choice then
+                # compares the sums): the sums.
+                _summed_violation(tables, b, violation)
+    if not safe:
+        _checked_violation(tables, b, violation)
+
+
+# The rare paths below (and _feasible_interval) are separate functions, and the classifying
+# pass sits in the last point's iteration, because numba's reference-count pruning is sensitive
+# to the size and shape of the inlined step: with them inlined (or the pass after the loop, or
+# _feasible_interval's loops nested the other way round) ~40 NRT incref/decref calls stayed in
+# every step of a compiled loop calling select_index (~+0.2 µs; numba 0.68, seen by counting
+# NRT_incref in the loop's LLVM IR, as tests/mptsc/test_kernel_box.py does).
+
+
+@njit(cache=True)
+def _checked_violation(tables, b, violation):  # pragma: no cover - compiled
+    """Add the box violation sums to ``violation`` (zeroed), +inf where a prediction is not
+    finite: the path of a step whose predictions might overflow (not ``safe``)."""
+    gamma = tables.gamma
+    inputs = tables.inputs
+    n_p, p = gamma.shape
+    n_u = inputs.shape[0]
+    for l in range(n_p):
+        for i in range(p):
+            bl = b[l, i]
+            g = gamma[l, i]
+            lo = tables.x_min[i]
+            hi = tables.x_max[i]
+            for j in range(n_u):
+                xh = bl + inputs[j] * g
+                if not math.isfinite(xh):
+                    violation[j] = math.inf
+                elif xh > hi:
+                    violation[j] += xh - hi
+                elif xh < lo:
+                    violation[j] += lo - xh
+
+
+@njit(cache=True)
+def _summed_violation(tables, b, violation):  # pragma: no cover - compiled
+    """Set ``violation`` to Σ_l Σ_(i bounded) max(0, x̂_li − x_max_i, x_min_i − x̂_li) (added
+    point by point, bounded state by bounded state): the sums of a ``safe`` step."""
+    gamma = tables.gamma
+    inputs = tables.inputs
+    n_p = gamma.shape[0]
+    n_u = inputs.shape[0]
+    for j in range(n_u):
+        violation[j] = 0.0
+    for l in range(n_p):
+        for n in range(tables.bounded.shape[0]):
+            i = tables.bounded[n]
+            bl = b[l, i]
+            g = gamma[l, i]
+            lo = tables.x_min[i]
+            hi = tables.x_max[i]
+            for j in range(n_u):
+                xh = bl + inputs[j] * g
+                violation[j] += max(0.0, xh - hi, lo - xh)
+
+
+#: margin of the feasible input interval relative to the magnitudes in x̂ = b + u γ (~450 ulp;
+#: the rounding of x̂ and of the interval's ends together stays below 10 ulp of them).
+_MARGIN = 1e-13
+#: absolute margin (in the prediction and in the input) covering underflow.
+_TINY = 1e-300
+#: weight of a band candidate in the classification's count (see evaluate_candidates).
+_BAND_COUNT = 1 << 32
+
+
+@njit(cache=True)
+def _feasible_interval(gamma, x_min, x_max, bounded, b):  # pragma: no cover - compiled
+    """(in_lo, in_hi, out_lo, out_hi, derived) of a step whose predictions are finite: every
+    finite input u with in_lo < u < in_hi has all bounded predictions fl(b_li + fl(u γ_li))
+    within [x_min_i, x_max_i], every finite u < out_lo or u > out_hi has one outside.
+    derived = False (nothing claimed) for bounds NaN or crossed, or γ too small to invert.
+
+    fl(b + fl(u γ)) is monotone in u (rounding is), so per (l, i) the inputs it keeps within
+    [lo, hi] form an interval with ends (lo − b)/γ, (hi − b)/γ up to rounding. The margin
+    m >= m_li = 1e-13 (|b| + |lo| + |hi|) / |γ| (finite bounds only, plus 1e-300 terms for
+    underflow) exceeds that rounding and the rounding of x̂ at u' = end ± m (where
+    |u' γ| <= |b| + |bound| + m |γ|), by ~100x: u' is on the claimed side, and monotonicity
+    carries the claim to every u beyond u'. One m, the largest, serves every (l, i) (wider
+    is still sound). The interval is capped where |u γ| reaches 1e300 for some (l, i), so an
+    inner u cannot overflow a prediction even if ``reach`` was computed for other inputs.
+    """
+    n_p = gamma.shape[0]
+    lower = -math.inf
+    upper = math.inf
+    spread = 0.0  # max (|b| + |lo| + |hi|) / |γ|
+    scale_max = 0.0  # max 1/|γ|
+    scale_min = math.inf  # min 1/|γ|
+    derived = True
+    for l in range(n_p):
+        for n in range(bounded.shape[0]):
+            i = bounded[n]
+            lo = x_min[i]
+            hi = x_max[i]
+            derived &= lo <= hi
+            bl = b[l, i]
+            g = gamma[l, i]
+            if g == 0.0:
+                # x̂ = b + (±0) == b for every finite u: all inside or all outside.
+                if not (lo <= bl and bl <= hi):
+                    lower = math.inf
+                continue
+            inv = 1.0 / g
+            scale = abs(inv)
+            size = abs(bl) + (abs(lo) if lo > -math.inf else 0.0) + (abs(hi) if hi < math.inf else 0.0)
+            spread = max(spread, size * scale)
+            scale_max = max(scale_max, scale)
+            scale_min = min(scale_min, scale)
+            t_lo = (lo - bl) * inv
+            t_hi = (hi - bl) * inv
+            lower = max(lower, min(t_lo, t_hi))
+            upper = min(upper, max(t_lo, t_hi))
+    m = _MARGIN * spread + _TINY * scale_max + _TINY
+    # m < 1e290 keeps every (|b| + |bound|) / |γ| below 1e303: the ends of finite bounds are
+    # finite (not overflowed), those of infinite ones ±inf.
+    derived &= m < 1e290
+    cap = 1e300 * scale_min
+    in_lo = max(lower + m, -cap)
+    in_hi = min(upper - m, cap)
+    return in_lo, in_hi, lower - m, upper + m, derived
 
 
 @njit(cache=True, inline="always")
