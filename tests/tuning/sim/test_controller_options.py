@@ -17,7 +17,10 @@ def _loop(overrides):
     from tuning.search.config import load_config
     from tuning.search.evaluator import Candidate, SimulationEvaluator
 
-    base = {"scenarios.train": [{"start": 0.0, "target": 60.0, "duration_s": 0.004, "seed": 1}]}
+    # one model (the small-area one): the reference replays with model 0's tables; the scheduled
+    # models are replayed in tests/tuning/sim/test_model_schedule.py
+    base = {"scenarios.train": [{"start": 0.0, "target": 60.0, "duration_s": 0.004, "seed": 1}],
+            "model.source": str(REPO / "configs" / "valve_model_small.toml")}
     cfg = load_config(REPO / "configs" / "valve_sim.toml", {**base, **overrides})
     ev = SimulationEvaluator(cfg)
     batch, arrays = ev.simulate([Candidate("c", dict(PARAMS))], cfg.scenarios.train)
@@ -31,7 +34,7 @@ def test_adaptive_loop_replays_with_the_numpy_reference(shift, ramp):
     cfg, s, batch, arrays = _loop({
         "controller.input_set": "adaptive", "controller.v_min": -6e5, "controller.v_max": 6e5,
         "controller.bound_applied_input": shift, "observer.kind": "kalman", "controller.ramp_points": ramp})
-    assert s.ramp_points == (ramp,) * s.n_models and s.pattern[4] > 1.0
+    assert s.n_models == 1 and s.ramp_points == (ramp,) and s.pattern[4] > 1.0
     n = int(batch.n_steps[0])
     xhat, u = batch.xhat[0, 0, :n], batch.u[0, 0, :n]
     pm = s.model_A.shape[0]
