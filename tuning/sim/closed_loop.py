@@ -382,8 +382,8 @@ class LoopSetup:
     ff_x: np.ndarray
     ff_u: np.ndarray
     #: per local model (M,): prediction points over which a candidate rate acts before its input
-    #: is held (mptsc.prediction.ramp_then_hold); 0: the whole horizon; empty: 0 for every model
-    ramp_points: tuple[int, ...] = ()
+    #: is held (mptsc.prediction.ramp_then_hold); 0: the whole horizon
+    ramp_points: tuple[int, ...]
 
     @property
     def n_models(self) -> int:
@@ -484,7 +484,7 @@ def candidate_tables(setup: LoopSetup, prm: dict, model: int = 0) -> ControllerT
     pc = setup.ctrl_A.shape[0]
     ctrl_A, ctrl_B = setup.ctrl_models[model]
     phi, gamma = prediction_matrices(ctrl_A, ctrl_B, float(prm["t_p"]), setup.n_points, setup.prediction)
-    if setup.ramp_points and setup.ramp_points[model]:
+    if setup.ramp_points[model]:
         gamma = ramp_then_hold(gamma, setup.ramp_points[model])
     q = setup.q_diag.copy()
     q[0] = prm["q11"]

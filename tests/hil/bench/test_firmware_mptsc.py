@@ -164,8 +164,7 @@ def test_tables_match_candidate_tables(request, models: str) -> None:
     suffix = {"one": "1", "two": "2", "ramp": "_ramp"}[models]
     lib, setup = request.getfixturevalue(f"lib{suffix}"), request.getfixturevalue(f"setup{suffix}")
     assert lib.mptsc_n_models() == setup.n_models == (1 if models == "one" else 2)
-    if models != "two":
-        assert setup.ramp_points == {"one": (0,), "ramp": (2, 0)}[models]
+    assert setup.ramp_points == {"one": (0,), "two": (0, 1), "ramp": (2, 0)}[models]
     rng = np.random.default_rng(2)
     n_p, pc, m = setup.n_points, setup.ctrl_A.shape[0], setup.active.size
     for k in range(50):
