@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from tuning.errors import RunDirError
-from tuning.search.store import sqlite_errors_named
+from tuning.search.store import set_wal_mode, sqlite_errors_named
 from tuning.sim.measurement_mf4 import VALVE_UNITS, read_measurement, write_measurement
 
 STARTED = "STARTED"
@@ -73,7 +73,7 @@ class Journal:
         self.path = self.run_dir / "experiments.sqlite"
         with sqlite_errors_named(self.path):  # a damaged or foreign file: RunDirError naming it
             self.con = sqlite3.connect(self.path, timeout=60.0, isolation_level=None, check_same_thread=False)
-            self.con.execute("PRAGMA journal_mode=WAL")
+            set_wal_mode(self.con, 60.0)
             self.con.execute("PRAGMA busy_timeout=60000")
             self.con.execute(
                 "CREATE TABLE IF NOT EXISTS attempts (exp_id TEXT PRIMARY KEY, candidate_id TEXT, "

@@ -27,7 +27,10 @@ import numpy as np
 from tuning.errors import RunDirError
 from tuning.sim.metrics import METRIC_NAMES, OBJECTIVE_NAMES
 
-__all__ = ["Store", "sqlite_errors_named"]
+__all__ = ["Store", "set_wal_mode", "sqlite_errors_named"]
+
+#: pause between attempts of :func:`set_wal_mode` [s]
+_WAL_RETRY_S = 0.01
 
 
 @contextmanager
@@ -38,6 +41,23 @@ def sqlite_errors_named(path: Path) -> Iterator[None]:
         yield
     except sqlite3.DatabaseError as exc:
         raise RunDirError(f"{path}: {exc}") from exc
+
+
+def set_wal_mode(con: sqlite3.Connection, timeout_s: float) -> None:
+    """``PRAGMA journal_mode=WAL`` on *con*, retried for up to *timeout_s* seconds while the
+    database is locked: connections that open a new file at the same time (one per bench
+    thread) each need a moment of exclusive access to switch it, and SQLite reports "database
+    is locked" at once instead of waiting when the switch would deadlock with another
+    connection's shared lock. Other errors, and a lock that outlasts *timeout_s*, propagate."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        try:
+            con.execute("PRAGMA journal_mode=WAL")
+            return
+        except sqlite3.OperationalError as exc:
+            if "locked" not in str(exc) or time.monotonic() >= deadline:
+                raise
+            time.sleep(_WAL_RETRY_S)
 
 
 class Store:
@@ -52,7 +72,7 @@ class Store:
 
     def _open(self) -> None:
         self.con = sqlite3.connect(self.path, timeout=30.0)
-        self.con.execute("PRAGMA journal_mode=WAL")
+        set_wal_mode(self.con, 30.0)
         self.con.execute("PRAGMA synchronous=NORMAL")
         cols = ", ".join(
             [f'"{n}" REAL' for n in self.var_names]
