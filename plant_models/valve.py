@@ -313,6 +313,36 @@ def _measure(p: np.ndarray, state: np.ndarray) -> float:
     return code * lsb
 
 
+@njit(cache=True, inline="always")
+def _applied_input(params: np.ndarray, state: np.ndarray, u_percent: float) -> float:
+    """The input this sample applies [%]: latch the safe state on a non-finite ``u_percent``,
+    clip to [-100, 100], pass through the one-sample delay (updates ``state``)."""
+    if not math.isfinite(u_percent):
+        if state[S_SAFE] == 0.0:
+            state[S_SAFE] = 1.0
+            state[S_XI] = 0.0
+        u_percent = 0.0
+    if u_percent > 100.0:
+        u_percent = 100.0
+    elif u_percent < -100.0:
+        u_percent = -100.0
+    if params[P_DELAY] != 0.0:
+        u_app = state[S_UDEL]
+    else:
+        u_app = u_percent
+    state[S_UDEL] = u_percent
+    return u_app
+
+
+@njit(cache=True, inline="always")
+def _end_sample(params: np.ndarray, state: np.ndarray) -> float:
+    """Measure after the substeps and count the sample: the position y [% stroke]."""
+    y = _measure(params, state)
+    state[S_Y] = y
+    state[S_K] += 1.0
+    return y
+
+
 @njit(cache=True)
 def valve_step(params: np.ndarray, state: np.ndarray, u_percent: float) -> float:
     """Advance ``state`` in place by one controller sample.
@@ -333,27 +363,11 @@ def valve_step(params: np.ndarray, state: np.ndarray, u_percent: float) -> float
         measured position y [% stroke] at the end of the sample (sensor lag,
         noise, ADC quantisation).
     """
-    if not math.isfinite(u_percent):
-        if state[S_SAFE] == 0.0:
-            state[S_SAFE] = 1.0
-            state[S_XI] = 0.0
-        u_percent = 0.0
-    if u_percent > 100.0:
-        u_percent = 100.0
-    elif u_percent < -100.0:
-        u_percent = -100.0
-    if params[P_DELAY] != 0.0:
-        u_app = state[S_UDEL]
-    else:
-        u_app = u_percent
-    state[S_UDEL] = u_percent
+    u_app = _applied_input(params, state, u_percent)
     n_sub = int(params[P_SUBSTEPS])
     h = params[P_DT] / n_sub
     _rk4_sample(params, state[:N_ODE], u_app, state[S_SAFE] != 0.0, n_sub, h)
-    y = _measure(params, state)
-    state[S_Y] = y
-    state[S_K] += 1.0
-    return y
+    return _end_sample(params, state)
 
 
 # ------------------------------------------------------------------ accessors

@@ -1,6 +1,6 @@
 """The closed loop of :mod:`tuning.sim.closed_loop` cut into slices, for the bench emulator.
 
-``tuning.sim.closed_loop._run_one`` runs a whole scenario in one compiled call, so a bench could
+``tuning.sim.closed_loop._run_lanes`` runs a whole scenario in one compiled call, so a bench could
 not react to ABORT or its watchdog while it runs. :func:`run_slice` runs the same per-sample
 steps (``tuning.sim.closed_loop.mptsc_decision`` and ``observer_update``, then the plant step)
 for samples ``k0 .. k1-1`` and keeps the loop state between calls

@@ -24,7 +24,7 @@ from typing import Callable, Protocol, Sequence
 import numpy as np
 
 from tuning.search.config import TuneConfig
-from tuning.sim.closed_loop import STATUS_OK, simulate
+from tuning.sim.closed_loop import LANES, STATUS_OK, simulate
 from tuning.sim.metrics import MetricSettings, penalty_metrics, score, step_metrics
 from tuning.sim.plants import loop_setup, make_plant
 from tuning.sim.scenarios import Perturbation, scenario_arrays
@@ -79,8 +79,12 @@ def worker_name() -> str:
 class SimulationEvaluator:
     """Evaluates candidates in one compiled call per :meth:`evaluate` (the caller chunks)."""
 
-    def __init__(self, cfg: TuneConfig, run_seed: int | None = None) -> None:
+    def __init__(self, cfg: TuneConfig, run_seed: int | None = None, lanes: int = LANES) -> None:
+        if isinstance(lanes, bool) or not isinstance(lanes, int) or lanes < 1:
+            raise ValueError(f"lanes: must be an integer >= 1, got {lanes!r}")
         self.cfg = cfg
+        #: candidates the compiled loop advances in lockstep on the valve (1: one by one)
+        self.lanes = lanes
         self.run_seed = cfg.algorithm.seed if run_seed is None else run_seed
         self.plant = make_plant(cfg)
         self.setup = loop_setup(cfg, self.plant)
@@ -94,7 +98,7 @@ class SimulationEvaluator:
         return simulate(
             self.setup, [c.params for c in candidates], arrays.plant_params, arrays.states,
             arrays.seeds, arrays.starts, arrays.targets, arrays.durations,
-            self.cfg.scenarios.pre_roll_s, arrays.u0,
+            self.cfg.scenarios.pre_roll_s, arrays.u0, self.lanes,
         ), arrays
 
     def evaluate(

@@ -40,6 +40,7 @@ from mptsc.inputs import equidistant_inputs
 from mptsc.kernel import ControllerTables, assemble_tables, new_workspace, select_index
 from mptsc.prediction import prediction_matrices, ramp_then_hold
 from plant_models.valve import valve_coil_current, valve_position, valve_step
+from plant_models.valve_lanes import valve_lane_workspace, valve_step_lanes
 from tuning.sim.estimator import build_observer
 from tuning.sim.pid import N_STATE as PID_STATES
 from tuning.sim.pid import pid_step
@@ -151,10 +152,10 @@ def mptsc_decision(tables_set, work, z, x_f, xhat, state, u, ref, eq1_set, thres
     arrays z, x_f of shape (pc,)), choose the input (rate) with model m's tables
     (``tables_set[m]``, a typed list sharing inputs/x_min/x_max arrays) and
     return the new input u (input-rate: integrated over dt and clipped). The bench emulator's
-    sliced loop calls it; :func:`_run_one` spells the same steps out inline, because a call
+    sliced loop calls it; :func:`_run_lanes` spells the same steps out inline, because a call
     boundary here costs about a quarter of the loop's speed (numba reference-counts the ~20
     arrays passed on every call, and inline="always" did not win it back).
-    KEEP IN SYNC with the inline copy in _run_one();
+    KEEP IN SYNC with the inline copy in _run_lanes();
     tests/hil/bench/test_emulator_equivalence.py checks that both give the same bits.
     With an adaptive input set (``pattern[0] > 0``, :mod:`mptsc.adaptive_inputs`) the candidates
     are placed at ``v_prev[0]`` (the previous input (rate), updated here) before the choice.
@@ -190,7 +191,7 @@ def mptsc_decision(tables_set, work, z, x_f, xhat, state, u, ref, eq1_set, thres
 @njit(cache=True)
 def observer_update(xhat, new, obs_Phi, obs_Gamma, obs_L, y, u, x_op, u_op):  # pragma: no cover
     """Predictor-form Luenberger update in place: x̂ ← Φ x̂ + Γ (u − u_op) + L ((y − x_op) − x̂₁).
-    KEEP IN SYNC with the inline copy in _run_one() (bit identity tested)."""
+    KEEP IN SYNC with the inline copy in _run_lanes() (bit identity tested)."""
     po = xhat.shape[0]
     innovation = (y - x_op) - xhat[0]
     for i in range(po):
@@ -202,96 +203,130 @@ def observer_update(xhat, new, obs_Phi, obs_Gamma, obs_L, y, u, x_op, u_op):  # 
         xhat[i] = new[i]
 
 
+#: fewest lanes for which the valve's lane step (:mod:`plant_models.valve_lanes`) is used; below
+#: it the lanes step their valves one by one (the vector loop does not pay for 1 to 3 lanes)
+VALVE_LANES_MIN = 4
+
+#: candidates advanced in lockstep per compiled loop on the valve (:func:`run_batch`)
+LANES = 16
+
+
 @njit(cache=True)
-def _run_one(
-    plant_kind, plant_params, state,
-    tables_set, work, use_pid, pid_gains, pid_state,
+def _run_lanes(
+    plant_kind, plant_params, states,
+    lane_tables, work, use_pid, pid_gains, pid_state,
     obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1_set, thresholds,
     u_min, u_max, u0, dt, start, target, n_pre, n_steps, x_op, u_op, pattern, shift_bounds,
-    ff_start, ff_target, y_out, x_out, u_out, xhat_out, aux_out,
+    ff_start, ff_target, y_out, x_out, u_out, xhat_out, aux_out, status_out,
 ):  # pragma: no cover - compiled
+    """L candidates (lanes) on one scenario in lockstep: states (L, n), lane_tables (L lists of
+    M tables), pid_gains (L, 5), pid_state (L, PID_STATES); outputs y_out/x_out/u_out/aux_out
+    (L, N), xhat_out (L, N, po), status_out (L,). Per sample, each live lane's observer and
+    controller run in turn (the same operations as one candidate alone), then the plants of
+    all lanes step together (the valve: :func:`valve_step_lanes`, vectorised across lanes).
+    A lane that diverges is masked from then on: its outputs are NaN, its controller no longer
+    runs, and the other lanes go on unchanged (each lane's numbers are its own)."""
+    n_l = states.shape[0]
     po = obs_Phi.shape[0]  # observer states (model states, + input disturbance if any)
     pc = eq1_set.shape[1]  # controller states
     pm = pc - 1 if input_rate else pc  # model states
     z = np.zeros(pc)
     x_f = np.zeros(pc)
-    u = u0 - ff_start  # the controller's (linear-model) input; the plant gets u + ff
-    xhat = initial_xhat(po, eq1_set[0], input_rate, start, x_op, u, u_op)
+    u = np.full(n_l, u0 - ff_start)  # the controller's (linear-model) input; the plant gets u + ff
+    xhat = np.zeros((n_l, po))
+    for c in range(n_l):
+        xhat[c] = initial_xhat(po, eq1_set[0], input_rate, start, x_op, u[c], u_op)
     scheduled = thresholds.shape[0] > 0
-    tables = tables_set[0]
-    m_tables = 0
+    tables_now = List()  # each lane's tables of its current model
+    for c in range(n_l):
+        tables_now.append(lane_tables[c][0])
+    m_tables = np.zeros(n_l, dtype=np.int64)
     new = np.zeros(po)
-    v_prev = 0.0  # previous input (rate): places an adaptive input set
+    v_prev = np.zeros(n_l)  # previous input (rate): places an adaptive input set
     adaptive = pattern[0] > 0.0
-    y = plant_position(plant_kind, plant_params, state)
+    alive = np.ones(n_l, dtype=np.bool_)
+    n_alive = n_l
+    y = np.zeros(n_l)
+    u_plant = np.zeros(n_l)
+    for c in range(n_l):
+        y[c] = plant_position(plant_kind, plant_params, states[c])
+    lanes_step = plant_kind == PLANT_VALVE and n_l >= VALVE_LANES_MIN
+    lane_work = valve_lane_workspace(n_l if lanes_step else 0)
     for k in range(n_pre + n_steps):
         ref = start if k < n_pre else target
         ff = ff_start if k < n_pre else ff_target
-        if use_pid:
-            u = pid_step(pid_gains, pid_state, ref, y, dt, u_min, u_max)
-        else:
-            # KEEP IN SYNC with mptsc_decision() (same steps, same order; inlined for speed,
-            # see its docstring); tests/hil/test_emulator_equivalence.py guards the bits.
-            m = 0
-            if scheduled:
-                m = schedule_index(thresholds, ref - x_op, xhat[0] if observer_on else state[0])
-                if m != m_tables:  # fetch another model's tables only on a switch
-                    tables = tables_set[m]
-                    m_tables = m
-            for i in range(pc):
-                x_f[i] = (ref - x_op) * eq1_set[m, i]
-            for i in range(pm):
-                z[i] = xhat[i] if observer_on else state[i]
-            if input_rate:
-                z[pm] = u - u_op
-                if po > pm:
-                    z[pm] += xhat[pm]
-                    if shift_bounds:
-                        tables.x_min[pm] = u_min - ff - u_op + xhat[pm]
-                        tables.x_max[pm] = u_max - ff - u_op + xhat[pm]
-            if adaptive:
-                fill_adaptive_inputs(tables.inputs, pattern, v_prev)
-            idx = select_index(tables, z, x_f, work)
-            v = tables.inputs[idx]
-            v_prev = v
-            if input_rate:
-                u = min(max(u + v * dt, u_min - ff), u_max - ff)
-            else:
-                u = v
-        u_plant = u + ff
         j = k - n_pre
-        if j >= 0:
-            y_out[j] = y
-            x_out[j] = plant_position(plant_kind, plant_params, state)
-            u_out[j] = u_plant
-            aux_out[j] = plant_aux(plant_kind, plant_params, state)
-            for i in range(po):
-                xhat_out[j, i] = xhat[i]
-        # KEEP IN SYNC with observer_update() (inlined for speed; same bit-identity test).
-        innovation = (y - x_op) - xhat[0]
-        for i in range(po):
-            s = obs_Gamma[i] * (u - u_op) + obs_L[i] * innovation
-            for m in range(po):
-                s += obs_Phi[i, m] * xhat[m]
-            new[i] = s
-        for i in range(po):
-            xhat[i] = new[i]
-        y = plant_step(plant_kind, plant_params, state, u_plant)
-        if not (abs(y) < DIVERGED) or not math.isfinite(xhat[0]) or not (abs(xhat[0]) < 1e12):
-            if j >= 0:
-                for jj in range(j + 1, n_steps):
-                    y_out[jj] = np.nan
-                    x_out[jj] = np.nan
-                    u_out[jj] = np.nan
-                    aux_out[jj] = np.nan
+        for c in range(n_l):
+            if not alive[c]:
+                continue
+            if use_pid:
+                u[c] = pid_step(pid_gains[c], pid_state[c], ref, y[c], dt, u_min, u_max)
             else:
-                for jj in range(n_steps):
-                    y_out[jj] = np.nan
-                    x_out[jj] = np.nan
-                    u_out[jj] = np.nan
-                    aux_out[jj] = np.nan
-            return STATUS_DIVERGED
-    return STATUS_OK
+                # KEEP IN SYNC with mptsc_decision() (same steps, same order; inlined for speed,
+                # see its docstring); tests/hil/test_emulator_equivalence.py guards the bits.
+                m = 0
+                if scheduled:
+                    m = schedule_index(thresholds, ref - x_op, xhat[c, 0] if observer_on else states[c, 0])
+                    if m != m_tables[c]:  # fetch another model's tables only on a switch
+                        tables_now[c] = lane_tables[c][m]
+                        m_tables[c] = m
+                tables = tables_now[c]
+                for i in range(pc):
+                    x_f[i] = (ref - x_op) * eq1_set[m, i]
+                for i in range(pm):
+                    z[i] = xhat[c, i] if observer_on else states[c, i]
+                if input_rate:
+                    z[pm] = u[c] - u_op
+                    if po > pm:
+                        z[pm] += xhat[c, pm]
+                        if shift_bounds:
+                            tables.x_min[pm] = u_min - ff - u_op + xhat[c, pm]
+                            tables.x_max[pm] = u_max - ff - u_op + xhat[c, pm]
+                if adaptive:
+                    fill_adaptive_inputs(tables.inputs, pattern, v_prev[c])
+                idx = select_index(tables, z, x_f, work)
+                v = tables.inputs[idx]
+                v_prev[c] = v
+                if input_rate:
+                    u[c] = min(max(u[c] + v * dt, u_min - ff), u_max - ff)
+                else:
+                    u[c] = v
+            u_plant[c] = u[c] + ff
+            if j >= 0:
+                y_out[c, j] = y[c]
+                x_out[c, j] = plant_position(plant_kind, plant_params, states[c])
+                u_out[c, j] = u_plant[c]
+                aux_out[c, j] = plant_aux(plant_kind, plant_params, states[c])
+                for i in range(po):
+                    xhat_out[c, j, i] = xhat[c, i]
+            # KEEP IN SYNC with observer_update() (inlined for speed; same bit-identity test).
+            innovation = (y[c] - x_op) - xhat[c, 0]
+            for i in range(po):
+                s = obs_Gamma[i] * (u[c] - u_op) + obs_L[i] * innovation
+                for mm in range(po):
+                    s += obs_Phi[i, mm] * xhat[c, mm]
+                new[i] = s
+            for i in range(po):
+                xhat[c, i] = new[i]
+        if lanes_step:  # every lane steps (a masked one too: its numbers are never read)
+            valve_step_lanes(plant_params, states, u_plant, y, lane_work)
+        else:
+            for c in range(n_l):
+                if alive[c]:
+                    y[c] = plant_step(plant_kind, plant_params, states[c], u_plant[c])
+        for c in range(n_l):
+            if alive[c] and (not (abs(y[c]) < DIVERGED) or not math.isfinite(xhat[c, 0])
+                             or not (abs(xhat[c, 0]) < 1e12)):
+                for jj in range(j + 1 if j >= 0 else 0, n_steps):
+                    y_out[c, jj] = np.nan
+                    x_out[c, jj] = np.nan
+                    u_out[c, jj] = np.nan
+                    aux_out[c, jj] = np.nan
+                status_out[c] = STATUS_DIVERGED
+                alive[c] = False
+                n_alive -= 1
+        if n_alive == 0:
+            return
 
 
 @njit(cache=True)
@@ -301,7 +336,7 @@ def run_batch(
     use_pid, pid_gains,
     obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1_set, thresholds,
     u_min, u_max, u0, dt, starts, targets, n_pre, n_steps, x_op, u_op, pattern, shift_bounds,
-    ff_starts, ff_targets, y_out, x_out, u_out, xhat_out, aux_out, status_out,
+    ff_starts, ff_targets, y_out, x_out, u_out, xhat_out, aux_out, status_out, lanes,
 ):  # pragma: no cover - compiled
     """All candidates c x scenarios s: plant_params (S, P), states (C, S, n), seeds (C, S),
     tables stacked over C and the local models M (phi (C, M, n_p, pc, pc), ...; eq1_set (M, pc),
@@ -310,29 +345,39 @@ def run_batch(
     pattern (5,): the adaptive input set (:mod:`mptsc.adaptive_inputs`; pattern[0] = 0: the
     fixed set ``inputs``), which then rewrites ``inputs`` on every sample; shift_bounds: see
     :func:`mptsc_decision` (rewrites ``x_min``/``x_max``: pass copies); ff_starts, ff_targets (S,):
-    the static-map feed-forward at each scenario's start and target (zeros without it)."""
+    the static-map feed-forward at each scenario's start and target (zeros without it).
+    ``lanes``: candidates per :func:`_run_lanes` call on the valve (the linear plant draws its
+    noise from numba's generator, seeded per candidate and scenario, so it runs one lane)."""
     n_c = states.shape[0]
     n_s = states.shape[1]
     n_m = phi.shape[1]
-    for c in range(n_c):
-        tables_set = List()
-        for m in range(n_m):
-            tables_set.append(ControllerTables(
-                phi[c, m], gamma[c, m], factor[c, m], gamma_f[c, m], inputs, weights[c, m], r, zeta[c],
-                x_min, x_max, bounded, reach[c, m],
-            ))
-        work = new_workspace(tables_set[0])
+    n_lane = max(1, lanes) if plant_kind == PLANT_VALVE else 1
+    for c0 in range(0, n_c, n_lane):
+        c1 = min(c0 + n_lane, n_c)
+        lane_tables = List()
+        for c in range(c0, c1):
+            tables_set = List()
+            for m in range(n_m):
+                tables_set.append(ControllerTables(
+                    phi[c, m], gamma[c, m], factor[c, m], gamma_f[c, m], inputs, weights[c, m], r, zeta[c],
+                    x_min, x_max, bounded, reach[c, m],
+                ))
+            lane_tables.append(tables_set)
+        work = new_workspace(lane_tables[0][0])
         for s in range(n_s):
-            np.random.seed(seeds[c, s])
-            pstate = np.zeros(PID_STATES)
-            pstate[0] = u0[s]  # bumpless: the integrator holds the start input
-            status_out[c, s] = _run_one(
-                plant_kind, plant_params[s], states[c, s],
-                tables_set, work, use_pid, pid_gains[c], pstate,
+            np.random.seed(seeds[c0, s])
+            pstate = np.zeros((c1 - c0, PID_STATES))
+            pstate[:, 0] = u0[s]  # bumpless: the integrator holds the start input
+            lane_states = np.ascontiguousarray(states[c0:c1, s])
+            _run_lanes(
+                plant_kind, plant_params[s], lane_states,
+                lane_tables, work, use_pid, pid_gains[c0:c1], pstate,
                 obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1_set, thresholds,
-                u_min, u_max, u0[s], dt, starts[s], targets[s], n_pre, n_steps[s], x_op, u_op, pattern, shift_bounds,
-                ff_starts[s], ff_targets[s], y_out[c, s], x_out[c, s], u_out[c, s], xhat_out[c, s], aux_out[c, s],
+                u_min, u_max, u0[s], dt, starts[s], targets[s], n_pre, n_steps[s], x_op, u_op, pattern,
+                shift_bounds, ff_starts[s], ff_targets[s], y_out[c0:c1, s], x_out[c0:c1, s], u_out[c0:c1, s],
+                xhat_out[c0:c1, s], aux_out[c0:c1, s], status_out[c0:c1, s],
             )
+            states[c0:c1, s] = lane_states
 
 
 # ------------------------------------------------------------------------------ Python side
@@ -545,8 +590,10 @@ def simulate(
     durations: np.ndarray,
     pre_roll_s: float,
     u0: np.ndarray,
+    lanes: int = LANES,
 ) -> BatchResult:
-    """Run every candidate (``params``: list of dicts) on every scenario in one compiled call."""
+    """Run every candidate (``params``: list of dicts) on every scenario in one compiled call,
+    ``lanes`` candidates in lockstep on the valve (1: one by one; the results are the same bits)."""
     n_c = len(params)
     n_s = len(starts)
     dt = setup.dt
@@ -576,7 +623,7 @@ def simulate(
         setup.eq1_set, setup.thresholds, float(setup.u_min), float(setup.u_max), np.asarray(u0, float), dt,
         np.asarray(starts, float), np.asarray(targets, float), n_pre, n_steps, setup.x_op, setup.u_op,
         setup.pattern, bool(setup.shift_bounds), feedforward(setup, np.asarray(starts, float)),
-        feedforward(setup, np.asarray(targets, float)), y, x, u, xhat, aux, status,
+        feedforward(setup, np.asarray(targets, float)), y, x, u, xhat, aux, status, int(lanes),
     )
     return BatchResult(y=y, x=x, u=u, xhat=xhat, aux=aux, status=status, n_steps=n_steps, dt=dt)
 
@@ -585,7 +632,7 @@ def controller_inputs(
     setup: LoopSetup, xhat: np.ndarray, u: np.ndarray, u0: float, target: float, n_pre: int
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """The (z, x_f) the MPTSC saw at each recorded sample of one run, rebuilt from the
-    recording exactly as :func:`_run_one` forms them; for the float32 export check.
+    recording exactly as :func:`_run_lanes` forms them; for the float32 export check.
 
     Args: xhat (N, po) and u (N,) of one candidate and scenario (``BatchResult``), u0 the
     input before the first sample, target the reference in position units, n_pre the pre-roll

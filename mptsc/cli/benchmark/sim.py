@@ -3,7 +3,10 @@
 One evaluation = one candidate over the default scenarios of configs/valve_sim.toml (4 steps of
 0.2 s at 10 kHz: observer + MPTSC in input-rate form + valve). Measured in the same run:
 
-* compiled: ``tuning.sim.closed_loop`` (one compiled call, all scenarios), on one core;
+* compiled: ``tuning.sim.closed_loop`` (one compiled call, all scenarios), on one core: the
+  scalar loop (one candidate after the other, ``lanes=1``), and the lane loop (``LANES``
+  candidates in lockstep, the valve's RK4 vectorised across them), timed interleaved, with
+  their ratio (issue 16's targets: >= 300 evals/s/core and >= 2.5x);
 * typical user code: ``TrajectorySetController.step`` and ``LuenbergerObserver.update`` in Python
   each sample, the valve integrated by ``scipy.integrate.solve_ivp`` (RK45) between samples with
   the valve's NumPy rhs; time-boxed to a fraction of one scenario and extrapolated;
@@ -86,18 +89,27 @@ def run(args) -> int:
         raise ValueError("--compare: benchmark sim needs plant.kind = 'valve' and controller.kind = 'mptsc'")
     problem = TuningProblem(cfg)
     params = problem.decode(0.5 * (problem.xl + problem.xu))[0]
-    ev = SimulationEvaluator(cfg)
+    ev = SimulationEvaluator(cfg, lanes=1)
+    lane_ev = SimulationEvaluator(cfg)
     scen = list(cfg.scenarios.train)
     steps_per_eval = sum(int(round(s.duration_s / ev.setup.dt)) for s in scen)
     cand = [Candidate("bench", params)]
+    ten = [Candidate(f"b{i}", params) for i in range(10)]
+    lane_cands = [Candidate(f"l{i}", params) for i in range(lane_ev.lanes)]
     ev.evaluate(cand)  # compile / load cache
-    t0 = time.perf_counter()
-    for _ in range(args.repeat):
-        ev.evaluate(cand)
-    compiled_s = (time.perf_counter() - t0) / args.repeat
-    t0 = time.perf_counter()
-    ev.evaluate([Candidate(f"b{i}", params) for i in range(10)])
-    compiled_batch_s = (time.perf_counter() - t0) / 10
+    lane_ev.evaluate(lane_cands)
+
+    def per_eval(evaluator, cands):
+        t0 = time.perf_counter()
+        evaluator.evaluate(cands)
+        return (time.perf_counter() - t0) / len(cands)
+
+    one_s, ten_s, lanes_s = [], [], []
+    for _ in range(max(args.repeat, 1)):  # interleaved: the same machine load on each
+        one_s.append(per_eval(ev, cand))
+        ten_s.append(per_eval(ev, ten))
+        lanes_s.append(per_eval(lane_ev, lane_cands))
+    compiled_s, compiled_batch_s, compiled_lanes_s = min(one_s), min(ten_s), min(lanes_s)
 
     # ---- shared pieces of the Python versions
     setup = ev.setup
@@ -192,6 +204,11 @@ def run(args) -> int:
     print(f"compiled loop, 1 candidate per call : {1 / compiled_s:10.1f} evals/s/core  "
           f"({compiled_s / steps_per_eval * 1e6:.2f} us/sample)  target >= 100")
     print(f"compiled loop, 10 candidates per call: {1 / compiled_batch_s:10.1f} evals/s/core")
+    print(f"compiled lanes, {lane_ev.lanes} candidates per call: {1 / compiled_lanes_s:10.1f} evals/s/core  "
+          f"({compiled_lanes_s / steps_per_eval * 1e6:.2f} us/sample)  target >= 300")
+    print(f"ratio lanes / 1 candidate per call: {compiled_s / compiled_lanes_s:.2f}x (target >= 2.5x), "
+          f"best of {max(args.repeat, 1)} interleaved; lanes / 10 candidates per call: "
+          f"{compiled_batch_s / compiled_lanes_s:.2f}x")
     print(f"typical Python + solve_ivp (RK45)    : {1 / typical_s:10.4f} evals/s  "
           f"[{n_typ} samples of scenario 1 in {typ_wall:.1f} s, extrapolated to {steps_per_eval}]")
     print(f"plain NumPy loop (RK4 substeps)      : {1 / numpy_s:10.4f} evals/s  "

@@ -143,7 +143,23 @@ def test_expm_refuses_bad_input(lib) -> None:
     assert lib.mptsc_expm(13, _ptr(np.zeros((13, 13))), _ptr(np.zeros((13, 13)))) == -1
 
 
-def test_zoh_of_the_valve_model_matches_scipy(lib, setup) -> None:
+def _exact_zoh(A: np.ndarray, b: np.ndarray, t: float) -> tuple[np.ndarray, np.ndarray]:
+    """ZOH (Φ, Γ) from mpmath's expm at 60 digits, rounded to float64 once."""
+    import mpmath
+
+    p = A.shape[0]
+    M = np.zeros((p + 1, p + 1))
+    M[:p, :p], M[:p, p] = A, b
+    with mpmath.workdps(60):
+        E = mpmath.expm(mpmath.matrix((M * t).tolist()))
+        block = np.array([[float(E[i, j]) for j in range(p + 1)] for i in range(p + 1)])
+    return block[:p, :p], block[:p, p]
+
+
+def test_zoh_of_the_valve_model_is_exact_to_1e_12(lib, setup) -> None:
+    """Against a 60-digit expm: scipy's own float64 result is off by up to 2.3e-12 (relative to
+    the largest entry) on this stiff model at t = 10 ms with some BLAS builds, so scipy is the
+    wrong yardstick for 1e-12; the C result must be within it of the exact one."""
     from mptsc.discretize import zoh
 
     A = np.ascontiguousarray(setup.ctrl_A)
@@ -152,9 +168,12 @@ def test_zoh_of_the_valve_model_matches_scipy(lib, setup) -> None:
     for t in (1e-4, 5e-4, 2e-3, 1e-2):
         Phi, Gam = np.zeros((p, p)), np.zeros(p)
         assert lib.mptsc_zoh(p, _ptr(A), _ptr(b), t, _ptr(Phi), _ptr(Gam)) == 0
-        Phi_s, Gam_s = zoh(A, b, t)
-        np.testing.assert_allclose(Phi, Phi_s, rtol=1e-12, atol=1e-12 * np.max(np.abs(Phi_s)))
-        np.testing.assert_allclose(Gam, Gam_s, rtol=1e-12, atol=1e-12 * np.max(np.abs(Gam_s)))
+        Phi_e, Gam_e = _exact_zoh(A, b, t)
+        np.testing.assert_allclose(Phi, Phi_e, rtol=1e-12, atol=1e-12 * np.max(np.abs(Phi_e)))
+        np.testing.assert_allclose(Gam, Gam_e, rtol=1e-12, atol=1e-12 * np.max(np.abs(Gam_e)))
+        Phi_s, Gam_s = zoh(A, b, t)  # and scipy (the Python side's ZOH) agrees to 1e-11
+        np.testing.assert_allclose(Phi, Phi_s, rtol=1e-11, atol=1e-11 * np.max(np.abs(Phi_s)))
+        np.testing.assert_allclose(Gam, Gam_s, rtol=1e-11, atol=1e-11 * np.max(np.abs(Gam_s)))
 
 
 @pytest.mark.parametrize("models", ["one", "two", "ramp"])

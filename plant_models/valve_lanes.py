@@ -1,0 +1,115 @@
+"""The simulated valve for L independent lanes at once (candidates run in lockstep).
+
+:func:`valve_step_lanes` is :func:`plant_models.valve.valve_step` for ``L`` valves in one call.
+The bookkeeping (delay, safe-state latch, sensor, noise) runs lane by lane with the very
+functions of :mod:`plant_models.valve`; the RK4 substeps, the bulk of a sample's work, run in
+one loop whose innermost index is the lane (structure of arrays, ``z`` of shape
+``(N_ODE, L)``), so LLVM vectorises them across lanes.
+
+Bit identity with the single-valve step: the right-hand side is the same Python function
+(:func:`plant_models.valve._rhs`), compiled once more to be inlined here (the dispatcher's own
+compilation stays a call, which keeps a loop from vectorising) with numpy's error model (no
+division checks; the divisions of ``_rhs`` are guarded or by validated non-zero parameters).
+No fastmath and no reassociation: every lane performs the same IEEE operations in the same
+order as :func:`valve_step` (vector ``vdivpd``/``vsqrtpd`` round like their scalar forms; ``exp``
+stays libm's, called per lane), so each lane's trace is bit for bit that of one valve.
+Lanes are independent: a lane whose state is not finite only produces non-finite numbers of
+its own.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numba.np.unsafe.ndarray import to_fixed_tuple
+
+from plant_models import valve
+from plant_models.valve import _applied_input, _end_sample
+from plant_models.valve_params import N_ODE, N_PARAMS, P_DT, P_SUBSTEPS, S_SAFE
+
+__all__ = ["valve_step_lanes", "valve_lane_workspace"]
+
+_rhs = njit(inline="always", error_model="numpy")(valve._rhs.py_func)
+_reciprocals = njit(inline="always", error_model="numpy")(valve._reciprocals.py_func)
+
+
+@njit(cache=True, error_model="numpy")
+def _rk4_lanes(params, z, u, safe, n_sub, h):  # pragma: no cover - compiled
+    """``n_sub`` RK4 steps of ``h`` s on every lane of z (N_ODE, L) in place; u, safe (L,).
+
+    The same stages, in the same order, as :func:`plant_models.valve._rk4_sample`. The
+    parameters go in as a tuple, so their loads leave the lane loop."""
+    p = to_fixed_tuple(params, N_PARAMS)
+    n_l = z.shape[1]
+    hh = 0.5 * h
+    inv = _reciprocals(p)
+    s = h / 6.0
+    r0, r1, r2, r3, r4, r5, r6 = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
+    for _ in range(n_sub):
+        for k in range(n_l):
+            z0, z1, z2, z3, z4, z5, z6 = r0[k], r1[k], r2[k], r3[k], r4[k], r5[k], r6[k]
+            uk = u[k]
+            sk = safe[k] != 0.0
+            a0, a1, a2, a3, a4, a5, a6 = _rhs(p, z0, z1, z2, z3, z4, z5, z6, uk, sk, inv)
+            b0, b1, b2, b3, b4, b5, b6 = _rhs(
+                p, z0 + hh * a0, z1 + hh * a1, z2 + hh * a2, z3 + hh * a3, z4 + hh * a4,
+                z5 + hh * a5, z6 + hh * a6, uk, sk, inv,
+            )
+            c0, c1, c2, c3, c4, c5, c6 = _rhs(
+                p, z0 + hh * b0, z1 + hh * b1, z2 + hh * b2, z3 + hh * b3, z4 + hh * b4,
+                z5 + hh * b5, z6 + hh * b6, uk, sk, inv,
+            )
+            d0, d1, d2, d3, d4, d5, d6 = _rhs(
+                p, z0 + h * c0, z1 + h * c1, z2 + h * c2, z3 + h * c3, z4 + h * c4,
+                z5 + h * c5, z6 + h * c6, uk, sk, inv,
+            )
+            r0[k] = z0 + s * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
+            r1[k] = z1 + s * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
+            r2[k] = z2 + s * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
+            r3[k] = z3 + s * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
+            r4[k] = z4 + s * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
+            r5[k] = z5 + s * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
+            r6[k] = z6 + s * (a6 + 2.0 * b6 + 2.0 * c6 + d6)
+
+
+@njit(cache=True)
+def valve_lane_workspace(n_lanes: int) -> np.ndarray:  # pragma: no cover - compiled
+    """Scratch of :func:`valve_step_lanes` for ``n_lanes`` lanes: float64 ``(N_ODE + 2, L)``."""
+    return np.zeros((N_ODE + 2, n_lanes))
+
+
+@njit(cache=True)
+def valve_step_lanes(params: np.ndarray, states: np.ndarray, u_percent: np.ndarray,
+                     y: np.ndarray, work: np.ndarray) -> None:  # pragma: no cover - compiled
+    """Advance every lane's valve by one controller sample, as :func:`valve_step` does one.
+
+    Parameters
+    ----------
+    params:
+        float64 ``(N_PARAMS,)``, shared by all lanes (one scenario's valve).
+    states:
+        float64 ``(L, N_STATE)``, one :func:`valve_initial_state` per lane; modified in place.
+    u_percent:
+        float64 ``(L,)``, each lane's controller output [%] (clipped; non-finite latches that
+        lane's safe state).
+    y:
+        float64 ``(L,)``, out: each lane's measured position [% stroke].
+    work:
+        float64 ``(N_ODE + 2, L)`` from :func:`valve_lane_workspace`.
+    """
+    n_l = states.shape[0]
+    u_app = work[N_ODE]
+    safe = work[N_ODE + 1]
+    for c in range(n_l):
+        st = states[c]
+        u_app[c] = _applied_input(params, st, u_percent[c])
+        safe[c] = st[S_SAFE]
+        for j in range(N_ODE):
+            work[j, c] = st[j]
+    n_sub = int(params[P_SUBSTEPS])
+    _rk4_lanes(params, work[:N_ODE], u_app, safe, n_sub, params[P_DT] / n_sub)
+    for c in range(n_l):
+        st = states[c]
+        for j in range(N_ODE):
+            st[j] = work[j, c]
+        y[c] = _end_sample(params, st)
