@@ -6,6 +6,9 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from plant_models.identification.model_file import load_linear_model
+from plant_models.identification.model_set import ModelSet, save_model_set
+from plant_models.identification.static_map import StaticMapConfig
 from tests.tuning.tune_helpers import REPO
 from tuning.search.config import load_config
 from tuning.search.evaluator import Candidate, SimulationEvaluator
@@ -34,13 +37,36 @@ def _by_candidate(batch, order):
     return {f: getattr(batch, f)[back] for f in FIELDS}
 
 
-@pytest.mark.parametrize("config", ["valve_sim.toml", "valve_sim_paper.toml", "valve_sim_one_model.toml",
-                                    "valve_pid.toml"])
-def test_lanes_give_every_candidate_its_own_bits(config):
+#: every loop variant the controller options make: the default (two local models, adaptive set,
+#: Kalman filter with a disturbance state, bounds on the applied input), the paper's fixed set,
+#: one model, the PID, and the estimation / feed-forward / direct-form options
+VARIANTS = [
+    ("valve_sim.toml", {}),
+    ("valve_sim_paper.toml", {}),
+    ("valve_sim_one_model.toml", {}),
+    ("valve_pid.toml", {}),
+    ("valve_sim.toml", {"model.source": "<one model with a static map>", "controller.ramp_points": 0,
+                        "controller.static_map_feedforward": True}),
+    ("valve_sim_one_model.toml", {"observer.kind": "luenberger", "observer.disturbance": False,
+                                  "controller.bound_applied_input": False}),
+    ("valve_sim_paper.toml", {"controller.input_rate": False, "observer.disturbance": False,
+                              "controller.v_min": -100.0, "controller.v_max": 100.0}),
+]
+
+
+@pytest.mark.parametrize(("config", "overrides"), VARIANTS,
+                         ids=[f"{c}-{'-'.join(o) or 'as-shipped'}" for c, o in VARIANTS])
+def test_lanes_give_every_candidate_its_own_bits(config, overrides, tmp_path):
     """11 random candidates (not a multiple of the lane counts 4 and 16), run one by one, in
     lanes of 4 and in one pass of 16 lanes in a shuffled order (every candidate in another lane
     position): traces, estimates and statuses are identical bit for bit."""
-    cfg = load_config(REPO / "configs" / config, {"scenarios.train": SCENARIOS})
+    if overrides.get("model.source", "").startswith("<"):
+        path = tmp_path / "models.toml"
+        save_model_set(ModelSet(models=[load_linear_model(REPO / "configs" / "valve_model_small.toml")],
+                                static_map=StaticMapConfig(x_percent=[-90.0, 0.0, 90.0],
+                                                           u_percent=[-45.0, 1.0, 25.0])), path)
+        overrides = {**overrides, "model.source": str(path)}
+    cfg = load_config(REPO / "configs" / config, {"scenarios.train": SCENARIOS, **overrides})
     cands = _candidates(cfg, 11, seed=len(config))
     alone, _ = SimulationEvaluator(cfg, lanes=1).simulate(cands, cfg.scenarios.train)
     expected = {f: getattr(alone, f) for f in FIELDS}
