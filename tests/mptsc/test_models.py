@@ -42,7 +42,11 @@ def test_input_rate_target_is_an_equilibrium():
     x_f = model.target(25.0)
     assert x_f[0] == pytest.approx(25.0)
     assert x_f[3] == pytest.approx(25.0)  # u_ss = a0 x_ref / b0
-    np.testing.assert_allclose(model.A @ x_f, 0.0, atol=1e-6)
+    # an equilibrium to rounding: the residual within a few ulps of the products' scale, normwise
+    # (‖A‖ ~ 6e8 here, so a fixed atol of 1e-6 is about 1 ulp of the third row's terms and failed
+    # by one ulp with some BLAS builds)
+    scale = np.max(np.abs(model.A).sum(axis=1)) * np.max(np.abs(x_f))
+    assert np.max(np.abs(model.A @ x_f)) <= 16 * np.finfo(float).eps * scale
     lo, hi = model.state_bounds(-100.0, 100.0)
     assert lo[-1] == -100.0 and hi[-1] == 100.0 and np.all(np.isinf(lo[:3]))
 

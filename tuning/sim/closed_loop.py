@@ -207,8 +207,10 @@ def observer_update(xhat, new, obs_Phi, obs_Gamma, obs_L, y, u, x_op, u_op):  # 
 #: it the lanes step their valves one by one (the vector loop does not pay for 1 to 3 lanes)
 VALVE_LANES_MIN = 4
 
-#: candidates advanced in lockstep per compiled loop on the valve (:func:`run_batch`)
-LANES = 16
+#: candidates advanced in lockstep per compiled loop on the valve (:func:`run_batch`); the valve
+#: configs' ray chunk (``parallel.chunk_size``) is one such group. 3 AVX2 vectors of 4 lanes;
+#: 16 or 48 lanes gain 1-4 % more (``mptsc benchmark sim``)
+LANES = 12
 
 
 @njit(cache=True)
