@@ -168,7 +168,7 @@ def _solenoid_force(p: np.ndarray, i_e: float, x_pct: float) -> float:
     return p[P_K_FORCE] * i_e * i_e / (p[P_I_KNEE] + ai) * fac
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _rhs(p, x_pct, v_pct, i, xi, zh, zb, xs, u, safe, inv):
     """Right-hand side dz/dt of the 7-state ODE as a tuple (scalars only: no allocation).
 
@@ -248,7 +248,7 @@ def _rhs(p, x_pct, v_pct, i, xi, zh, zb, xs, u, safe, inv):
     return (v_pct, acc * pct_per_m, di, dxi, dzh, dzb, (x_pct - xs) * inv_tau)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _reciprocals(p):
     """Constant factors of :func:`_rhs`: 1/L, 1/m, 1/tau_sensor, 1/v_Stribeck, 100/stroke, ki/kp."""
     return (1.0 / p[P_L], 1.0 / p[P_MASS], 1.0 / p[P_TAU_SENSOR], 1.0 / p[P_V_STRIBECK],
@@ -265,34 +265,44 @@ def valve_rhs(params: np.ndarray, z: np.ndarray, u: float, safe: bool) -> np.nda
     return dz
 
 
+@njit(cache=True, inline="always")
+def _rk4_substep(p, z0, z1, z2, z3, z4, z5, z6, u, safe, inv, h):
+    """One classic RK4 step of ``h`` s from z = (z0 .. z6): the new state as a tuple (the stages
+    live in registers). Shared by :func:`_rk4_sample` and the lane loop of
+    :mod:`plant_models.valve_lanes`, so both perform the same operations in the same order."""
+    hh = 0.5 * h
+    a0, a1, a2, a3, a4, a5, a6 = _rhs(p, z0, z1, z2, z3, z4, z5, z6, u, safe, inv)
+    b0, b1, b2, b3, b4, b5, b6 = _rhs(
+        p, z0 + hh * a0, z1 + hh * a1, z2 + hh * a2, z3 + hh * a3, z4 + hh * a4,
+        z5 + hh * a5, z6 + hh * a6, u, safe, inv,
+    )
+    c0, c1, c2, c3, c4, c5, c6 = _rhs(
+        p, z0 + hh * b0, z1 + hh * b1, z2 + hh * b2, z3 + hh * b3, z4 + hh * b4,
+        z5 + hh * b5, z6 + hh * b6, u, safe, inv,
+    )
+    d0, d1, d2, d3, d4, d5, d6 = _rhs(
+        p, z0 + h * c0, z1 + h * c1, z2 + h * c2, z3 + h * c3, z4 + h * c4,
+        z5 + h * c5, z6 + h * c6, u, safe, inv,
+    )
+    s = h / 6.0
+    return (
+        z0 + s * (a0 + 2.0 * b0 + 2.0 * c0 + d0),
+        z1 + s * (a1 + 2.0 * b1 + 2.0 * c1 + d1),
+        z2 + s * (a2 + 2.0 * b2 + 2.0 * c2 + d2),
+        z3 + s * (a3 + 2.0 * b3 + 2.0 * c3 + d3),
+        z4 + s * (a4 + 2.0 * b4 + 2.0 * c4 + d4),
+        z5 + s * (a5 + 2.0 * b5 + 2.0 * c5 + d5),
+        z6 + s * (a6 + 2.0 * b6 + 2.0 * c6 + d6),
+    )
+
+
 @njit(cache=True)
 def _rk4_sample(p: np.ndarray, z: np.ndarray, u: float, safe: bool, n_sub: int, h: float) -> None:
-    """``n_sub`` classic RK4 steps of ``h`` s on z[:N_ODE] in place (the stages live in registers)."""
+    """``n_sub`` classic RK4 steps of ``h`` s on z[:N_ODE] in place (:func:`_rk4_substep`)."""
     z0, z1, z2, z3, z4, z5, z6 = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
-    hh = 0.5 * h
     inv = _reciprocals(p)
     for _ in range(n_sub):
-        a0, a1, a2, a3, a4, a5, a6 = _rhs(p, z0, z1, z2, z3, z4, z5, z6, u, safe, inv)
-        b0, b1, b2, b3, b4, b5, b6 = _rhs(
-            p, z0 + hh * a0, z1 + hh * a1, z2 + hh * a2, z3 + hh * a3, z4 + hh * a4,
-            z5 + hh * a5, z6 + hh * a6, u, safe, inv,
-        )
-        c0, c1, c2, c3, c4, c5, c6 = _rhs(
-            p, z0 + hh * b0, z1 + hh * b1, z2 + hh * b2, z3 + hh * b3, z4 + hh * b4,
-            z5 + hh * b5, z6 + hh * b6, u, safe, inv,
-        )
-        d0, d1, d2, d3, d4, d5, d6 = _rhs(
-            p, z0 + h * c0, z1 + h * c1, z2 + h * c2, z3 + h * c3, z4 + h * c4,
-            z5 + h * c5, z6 + h * c6, u, safe, inv,
-        )
-        s = h / 6.0
-        z0 += s * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-        z1 += s * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-        z2 += s * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-        z3 += s * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-        z4 += s * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-        z5 += s * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
-        z6 += s * (a6 + 2.0 * b6 + 2.0 * c6 + d6)
+        z0, z1, z2, z3, z4, z5, z6 = _rk4_substep(p, z0, z1, z2, z3, z4, z5, z6, u, safe, inv, h)
     z[0], z[1], z[2], z[3], z[4], z[5], z[6] = z0, z1, z2, z3, z4, z5, z6
 
 

@@ -6,10 +6,10 @@ functions of :mod:`plant_models.valve`; the RK4 substeps, the bulk of a sample's
 one loop whose innermost index is the lane (structure of arrays, ``z`` of shape
 ``(N_ODE, L)``), so LLVM vectorises them across lanes.
 
-Bit identity with the single-valve step: the right-hand side is the same Python function
-(:func:`plant_models.valve._rhs`), compiled once more to be inlined here (the dispatcher's own
-compilation stays a call, which keeps a loop from vectorising) with numpy's error model (no
-division checks; the divisions of ``_rhs`` are guarded or by validated non-zero parameters).
+Bit identity with the single-valve step: both run :func:`plant_models.valve._rk4_substep` (and
+its right-hand side ``_rhs``), inlined at numba's IR level (a call would keep the loop from
+vectorising), here with numpy's error model (no division checks; the divisions of ``_rhs`` are
+guarded or by validated non-zero parameters).
 No fastmath and no reassociation: every lane performs the same IEEE operations in the same
 order as :func:`valve_step` (vector ``vdivpd``/``vsqrtpd`` round like their scalar forms; ``exp``
 stays libm's, called per lane), so each lane's trace is bit for bit that of one valve.
@@ -23,53 +23,26 @@ import numpy as np
 from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
 
-from plant_models import valve
-from plant_models.valve import _applied_input, _end_sample
+from plant_models.valve import _applied_input, _end_sample, _reciprocals, _rk4_substep
 from plant_models.valve_params import N_ODE, N_PARAMS, P_DT, P_SUBSTEPS, S_SAFE
 
 __all__ = ["valve_step_lanes", "valve_lane_workspace"]
 
-_rhs = njit(inline="always", error_model="numpy")(valve._rhs.py_func)
-_reciprocals = njit(inline="always", error_model="numpy")(valve._reciprocals.py_func)
-
 
 @njit(cache=True, error_model="numpy")
 def _rk4_lanes(params, z, u, safe, n_sub, h):  # pragma: no cover - compiled
-    """``n_sub`` RK4 steps of ``h`` s on every lane of z (N_ODE, L) in place; u, safe (L,).
-
-    The same stages, in the same order, as :func:`plant_models.valve._rk4_sample`. The
-    parameters go in as a tuple, so their loads leave the lane loop."""
+    """``n_sub`` RK4 steps of ``h`` s on every lane of z (N_ODE, L) in place; u, safe (L,):
+    :func:`plant_models.valve._rk4_substep` per lane, lane innermost. The parameters go in as
+    a tuple, so their loads leave the lane loop."""
     p = to_fixed_tuple(params, N_PARAMS)
     n_l = z.shape[1]
-    hh = 0.5 * h
     inv = _reciprocals(p)
-    s = h / 6.0
     r0, r1, r2, r3, r4, r5, r6 = z[0], z[1], z[2], z[3], z[4], z[5], z[6]
     for _ in range(n_sub):
         for k in range(n_l):
-            z0, z1, z2, z3, z4, z5, z6 = r0[k], r1[k], r2[k], r3[k], r4[k], r5[k], r6[k]
-            uk = u[k]
-            sk = safe[k] != 0.0
-            a0, a1, a2, a3, a4, a5, a6 = _rhs(p, z0, z1, z2, z3, z4, z5, z6, uk, sk, inv)
-            b0, b1, b2, b3, b4, b5, b6 = _rhs(
-                p, z0 + hh * a0, z1 + hh * a1, z2 + hh * a2, z3 + hh * a3, z4 + hh * a4,
-                z5 + hh * a5, z6 + hh * a6, uk, sk, inv,
+            r0[k], r1[k], r2[k], r3[k], r4[k], r5[k], r6[k] = _rk4_substep(
+                p, r0[k], r1[k], r2[k], r3[k], r4[k], r5[k], r6[k], u[k], safe[k] != 0.0, inv, h,
             )
-            c0, c1, c2, c3, c4, c5, c6 = _rhs(
-                p, z0 + hh * b0, z1 + hh * b1, z2 + hh * b2, z3 + hh * b3, z4 + hh * b4,
-                z5 + hh * b5, z6 + hh * b6, uk, sk, inv,
-            )
-            d0, d1, d2, d3, d4, d5, d6 = _rhs(
-                p, z0 + h * c0, z1 + h * c1, z2 + h * c2, z3 + h * c3, z4 + h * c4,
-                z5 + h * c5, z6 + h * c6, uk, sk, inv,
-            )
-            r0[k] = z0 + s * (a0 + 2.0 * b0 + 2.0 * c0 + d0)
-            r1[k] = z1 + s * (a1 + 2.0 * b1 + 2.0 * c1 + d1)
-            r2[k] = z2 + s * (a2 + 2.0 * b2 + 2.0 * c2 + d2)
-            r3[k] = z3 + s * (a3 + 2.0 * b3 + 2.0 * c3 + d3)
-            r4[k] = z4 + s * (a4 + 2.0 * b4 + 2.0 * c4 + d4)
-            r5[k] = z5 + s * (a5 + 2.0 * b5 + 2.0 * c5 + d5)
-            r6[k] = z6 + s * (a6 + 2.0 * b6 + 2.0 * c6 + d6)
 
 
 @njit(cache=True)
