@@ -84,3 +84,21 @@ def test_a_safe_lane_matches_the_single_valve_in_the_safe_state(params):
     _drive_one_by_one(params, alone, u, y_alone)
     assert np.array_equal(y_lanes, y_alone)
     assert y_lanes[-1, 2] < -100.0  # the safe lane went to the fail-safe stop
+
+
+def test_the_lane_loop_is_vectorised(params):
+    """LLVM turns the lane loop's divisions and square roots into vector instructions (any
+    width: AVX2 gives 4 lanes, SSE2 2). A call left in the loop (``_rhs`` not inlined, an
+    error-model check) makes it scalar again and this test fail; the speed itself is measured by
+    ``mptsc benchmark sim``, not here. Compiled afresh: numba does not show cached code's IR."""
+    import re
+
+    from plant_models import valve_lanes
+    from plant_models.valve_params import N_ODE, P_DT, P_SUBSTEPS
+
+    fresh = njit(error_model="numpy")(valve_lanes._rk4_lanes.py_func)
+    n_sub = int(params[P_SUBSTEPS])
+    fresh(params, np.zeros((N_ODE, 8)), np.zeros(8), np.zeros(8), n_sub, params[P_DT] / n_sub)
+    ir = next(iter(fresh.inspect_llvm().values()))
+    assert re.search(r"fdiv <\d+ x double>", ir), "no vector division in the lane loop"
+    assert re.search(r"@llvm\.sqrt\.v\d+f64", ir), "no vector square root in the lane loop"
