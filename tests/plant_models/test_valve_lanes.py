@@ -8,7 +8,7 @@ from numba import njit
 
 from plant_models.valve import valve_initial_state, valve_set_safe, valve_step
 from plant_models.valve_lanes import valve_lane_workspace, valve_step_lanes
-from plant_models.valve_params import P_DELAY, P_NOISE_PCT
+from plant_models.valve_params import P_DELAY, P_NOISE_PCT, S_SAFE
 
 
 @njit(cache=False)
@@ -70,7 +70,7 @@ def test_a_broken_lane_leaves_its_neighbours_alone(params):
     assert np.array_equal(y_clean[:, others], y_broken[:, others])
     assert np.array_equal(clean[others], broken[others])
     assert np.all(np.isnan(broken[4, :7]))
-    assert broken[1, 10] == 1.0  # lane 1 latched its safe state (S_SAFE)
+    assert broken[1, S_SAFE] == 1.0  # lane 1 latched its safe state
 
 
 def test_a_safe_lane_matches_the_single_valve_in_the_safe_state(params):

@@ -38,8 +38,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _compiled_timers(cfg):
     """(one-candidate timer, ten-candidate timer, samples per evaluation) of *cfg*'s compiled
     loop at the midpoint of its decision ranges; each timer returns seconds per evaluation."""
-    import time
-
     from tuning.search.evaluator import Candidate, SimulationEvaluator
     from tuning.search.problem import TuningProblem
 
@@ -52,14 +50,17 @@ def _compiled_timers(cfg):
     ev.evaluate(one)  # compile / load cache
 
     def timer(cands):
-        def measure(repeat):
-            t0 = time.perf_counter()
-            for _ in range(repeat):
-                ev.evaluate(cands)
-            return (time.perf_counter() - t0) / (repeat * len(cands))
-        return measure
+        return lambda repeat: _seconds_per_eval(ev, cands, repeat)
 
     return timer(one), timer(ten), steps, ev.setup
+
+
+def _seconds_per_eval(evaluator, cands, repeat: int = 1) -> float:
+    """Wall seconds per candidate evaluation of ``evaluator.evaluate(cands)``, run *repeat* times."""
+    t0 = time.perf_counter()
+    for _ in range(repeat):
+        evaluator.evaluate(cands)
+    return (time.perf_counter() - t0) / (repeat * len(cands))
 
 
 def run(args) -> int:
@@ -98,17 +99,11 @@ def run(args) -> int:
     lane_cands = [Candidate(f"l{i}", params) for i in range(lane_ev.lanes)]
     ev.evaluate(cand)  # compile / load cache
     lane_ev.evaluate(lane_cands)
-
-    def per_eval(evaluator, cands):
-        t0 = time.perf_counter()
-        evaluator.evaluate(cands)
-        return (time.perf_counter() - t0) / len(cands)
-
     one_s, ten_s, lanes_s = [], [], []
     for _ in range(max(args.repeat, 1)):  # interleaved: the same machine load on each
-        one_s.append(per_eval(ev, cand))
-        ten_s.append(per_eval(ev, ten))
-        lanes_s.append(per_eval(lane_ev, lane_cands))
+        one_s.append(_seconds_per_eval(ev, cand))
+        ten_s.append(_seconds_per_eval(ev, ten))
+        lanes_s.append(_seconds_per_eval(lane_ev, lane_cands))
     compiled_s, compiled_batch_s, compiled_lanes_s = min(one_s), min(ten_s), min(lanes_s)
 
     # ---- shared pieces of the Python versions

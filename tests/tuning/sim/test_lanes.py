@@ -103,7 +103,7 @@ def test_a_diverging_lane_is_masked_and_leaves_its_neighbours_alone():
     assert np.all(np.isnan(broken.x[2, 1])) and np.all(np.isnan(broken.u[2, 1, 1:]))
     keep = np.ones(broken.x.shape[:2], dtype=bool)
     keep[2, 1] = False
-    for f in ("y", "x", "u", "xhat", "aux", "status"):
+    for f in FIELDS:
         assert np.array_equal(getattr(broken, f)[keep], getattr(clean, f)[keep], equal_nan=True), f
     alone = run(broken_states, 1)  # and the masked lane's outputs are those of the candidate alone
     for f in ("y", "x", "u", "aux", "status"):
