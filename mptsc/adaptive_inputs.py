@@ -115,3 +115,45 @@ def fill_adaptive_inputs(out, pattern, v_prev):  # pragma: no cover - compiled
         out[n_coarse + m + k] = min(max(v_prev + d, lo), hi)
         out[n_coarse + m - k] = min(max(v_prev - d, lo), hi)
         d = d * ratio
+
+
+@njit(cache=True)
+def fill_adaptive_lanes(out, pattern, v_prev):  # pragma: no cover - compiled
+    """:func:`fill_adaptive_inputs` for L lanes at once: ``out`` (n_u, L), the candidate set of
+    lane c placed at ``v_prev[c]`` (L,) in column c, lane innermost; every value is formed by
+    the operations of :func:`fill_adaptive_inputs` in their order (the same bits)."""
+    n_u, n_l = out.shape
+    n_coarse = int(pattern[0])
+    step = pattern[1]
+    lo = pattern[2]
+    hi = pattern[3]
+    last = n_coarse - 1
+    spacing = (hi - lo) / last
+    for i in range(last):
+        value = i * spacing + lo
+        row = out[i]
+        for c in range(n_l):
+            row[c] = value
+    row = out[last]
+    for c in range(n_l):
+        row[c] = hi
+    m = (n_u - n_coarse - 1) // 2
+    ratio = pattern[4]
+    if ratio == 0.0:
+        for j in range(n_u - n_coarse):
+            offset = (j - m) * step
+            row = out[n_coarse + j]
+            for c in range(n_l):
+                row[c] = min(max(v_prev[c] + offset, lo), hi)
+        return
+    row = out[n_coarse + m]
+    for c in range(n_l):
+        row[c] = min(max(v_prev[c], lo), hi)
+    d = step
+    for k in range(1, m + 1):
+        up = out[n_coarse + m + k]
+        down = out[n_coarse + m - k]
+        for c in range(n_l):
+            up[c] = min(max(v_prev[c] + d, lo), hi)
+            down[c] = min(max(v_prev[c] - d, lo), hi)
+        d = d * ratio

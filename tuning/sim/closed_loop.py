@@ -32,12 +32,14 @@ from mptsc.adaptive_inputs import (
     adaptive_inputs,
     adaptive_pattern,
     fill_adaptive_inputs,
+    fill_adaptive_lanes,
 )
 from mptsc.discretize import zoh
 from mptsc.errors import ConfigError
 from mptsc.input_rate import input_rate_form
 from mptsc.inputs import equidistant_inputs
 from mptsc.kernel import ControllerTables, assemble_tables, new_workspace, select_index
+from mptsc.kernel_lanes import load_lane, new_lane_tables, new_lane_workspace, select_lanes
 from mptsc.prediction import prediction_matrices, ramp_then_hold
 from plant_models.valve import valve_coil_current, valve_position, valve_step
 from plant_models.valve_lanes import valve_lane_workspace, valve_step_lanes
@@ -213,6 +215,21 @@ VALVE_LANES_MIN = 4
 LANES = 12
 
 
+@njit(cache=True, inline="always")
+def _check_diverged(c, j, n_steps, y, x1_hat, y_out, x_out, u_out, aux_out, status_out):  # pragma: no cover
+    """Whether lane c diverged at sample j (|y| or |x̂1| out of range, or not finite); if so its
+    outputs from sample j + 1 on are NaN and its status is STATUS_DIVERGED."""
+    if abs(y) < DIVERGED and math.isfinite(x1_hat) and abs(x1_hat) < 1e12:
+        return False
+    for jj in range(j + 1 if j >= 0 else 0, n_steps):
+        y_out[c, jj] = np.nan
+        x_out[c, jj] = np.nan
+        u_out[c, jj] = np.nan
+        aux_out[c, jj] = np.nan
+    status_out[c] = STATUS_DIVERGED
+    return True
+
+
 @njit(cache=True)
 def _run_lanes(
     plant_kind, plant_params, states,
@@ -317,14 +334,141 @@ def _run_lanes(
                 if alive[c]:
                     y[c] = plant_step(plant_kind, plant_params, states[c], u_plant[c])
         for c in range(n_l):
-            if alive[c] and (not (abs(y[c]) < DIVERGED) or not math.isfinite(xhat[c, 0])
-                             or not (abs(xhat[c, 0]) < 1e12)):
-                for jj in range(j + 1 if j >= 0 else 0, n_steps):
-                    y_out[c, jj] = np.nan
-                    x_out[c, jj] = np.nan
-                    u_out[c, jj] = np.nan
-                    aux_out[c, jj] = np.nan
-                status_out[c] = STATUS_DIVERGED
+            if alive[c] and _check_diverged(c, j, n_steps, y[c], xhat[c, 0], y_out, x_out, u_out,
+                                            aux_out, status_out):
+                alive[c] = False
+                n_alive -= 1
+        if n_alive == 0:
+            return
+
+
+@njit(cache=True, error_model="numpy")
+def _run_mptsc_lanes(
+    plant_params, states, lane_tables, work,
+    obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1_set, thresholds,
+    u_min, u_max, u0, dt, start, target, n_pre, n_steps, x_op, u_op, pattern, shift_bounds,
+    ff_start, ff_target, y_out, x_out, u_out, xhat_out, aux_out, status_out,
+):  # pragma: no cover - compiled
+    """:func:`_run_lanes` for MPTSC on the valve with the controllers in lanes too: L >=
+    VALVE_LANES_MIN candidates on one scenario, every controller and observer quantity stored
+    lane last (z, x_f, x̂ of shape (·, L); the tables of each lane's current model in one
+    :class:`mptsc.kernel_lanes.LaneTables`), so the MPTSC step (:func:`select_lanes`, with the
+    adaptive input set :func:`fill_adaptive_lanes`), the observer and the valve are each one
+    loop vectorised across the lanes. Each lane performs the operations of
+    :func:`_run_lanes` in their order (the same bits); a lane whose step leaves the lane
+    kernel's fast path gets :func:`select_index` on its own tables, as in :func:`_run_lanes`.
+    Arguments and outputs as for :func:`_run_lanes` (no PID)."""
+    n_l = states.shape[0]
+    po = obs_Phi.shape[0]
+    pc = eq1_set.shape[1]
+    pm = pc - 1 if input_rate else pc
+    u = np.full(n_l, u0 - ff_start)
+    xhat = np.zeros((po, n_l))
+    for c in range(n_l):
+        x0 = initial_xhat(po, eq1_set[0], input_rate, start, x_op, u[c], u_op)
+        for i in range(po):
+            xhat[i, c] = x0[i]
+    scheduled = thresholds.shape[0] > 0
+    lanes = new_lane_tables(lane_tables[0][0], n_l)
+    for c in range(n_l):
+        load_lane(lanes, c, lane_tables[c][0])
+    lane_work = new_lane_workspace(lanes)
+    m_tables = np.zeros(n_l, dtype=np.int64)
+    z = np.zeros((pc, n_l))
+    x_f = np.zeros((pc, n_l))
+    z_c = np.zeros(pc)  # one lane's z, x_f for the one-controller step
+    x_f_c = np.zeros(pc)
+    index = np.zeros(n_l, dtype=np.int64)
+    fallback = np.zeros(n_l, dtype=np.bool_)
+    new = np.zeros((po, n_l))
+    innovation = np.zeros(n_l)
+    v_prev = np.zeros(n_l)
+    adaptive = pattern[0] > 0.0
+    alive = np.ones(n_l, dtype=np.bool_)
+    n_alive = n_l
+    y = np.zeros(n_l)
+    u_plant = np.zeros(n_l)
+    for c in range(n_l):
+        y[c] = valve_position(states[c])
+    valve_work = valve_lane_workspace(n_l)
+    for k in range(n_pre + n_steps):
+        ref = start if k < n_pre else target
+        ff = ff_start if k < n_pre else ff_target
+        j = k - n_pre
+        # the controller state and target of every lane (steps of mptsc_decision, in its order)
+        for c in range(n_l):
+            if not alive[c]:
+                continue
+            m = 0
+            if scheduled:
+                m = schedule_index(thresholds, ref - x_op, xhat[0, c] if observer_on else states[c, 0])
+                if m != m_tables[c]:  # load another model's tables only on a switch
+                    load_lane(lanes, c, lane_tables[c][m])
+                    m_tables[c] = m
+            for i in range(pc):
+                x_f[i, c] = (ref - x_op) * eq1_set[m, i]
+            for i in range(pm):
+                z[i, c] = xhat[i, c] if observer_on else states[c, i]
+            if input_rate:
+                z[pm, c] = u[c] - u_op
+                if po > pm:
+                    z[pm, c] += xhat[pm, c]
+                    if shift_bounds:
+                        lanes.x_min[pm, c] = u_min - ff - u_op + xhat[pm, c]
+                        lanes.x_max[pm, c] = u_max - ff - u_op + xhat[pm, c]
+        if adaptive:
+            fill_adaptive_lanes(lanes.inputs, pattern, v_prev)
+        select_lanes(lanes, z, x_f, lane_work, index, fallback)
+        for c in range(n_l):
+            if not alive[c]:
+                continue
+            idx = index[c]
+            if fallback[c]:  # the one-controller step on this lane's own tables
+                tables = lane_tables[c][m_tables[c]]
+                for i in range(pc):
+                    z_c[i] = z[i, c]
+                    x_f_c[i] = x_f[i, c]
+                    tables.x_min[i] = lanes.x_min[i, c]
+                    tables.x_max[i] = lanes.x_max[i, c]
+                if adaptive:
+                    fill_adaptive_inputs(tables.inputs, pattern, v_prev[c])
+                idx = select_index(tables, z_c, x_f_c, work)
+            v = lanes.inputs[idx, c]
+            v_prev[c] = v
+            if input_rate:
+                u[c] = min(max(u[c] + v * dt, u_min - ff), u_max - ff)
+            else:
+                u[c] = v
+            u_plant[c] = u[c] + ff
+            if j >= 0:
+                st = states[c]
+                y_out[c, j] = y[c]
+                x_out[c, j] = valve_position(st)
+                u_out[c, j] = u_plant[c]
+                aux_out[c, j] = valve_coil_current(st)
+                for i in range(po):
+                    xhat_out[c, j, i] = xhat[i, c]
+        # the observer of every lane (steps of observer_update, in its order)
+        for c in range(n_l):
+            innovation[c] = (y[c] - x_op) - xhat[0, c]
+        for i in range(po):
+            g = obs_Gamma[i]
+            gain = obs_L[i]
+            row = new[i]
+            for c in range(n_l):
+                row[c] = g * (u[c] - u_op) + gain * innovation[c]
+            for mm in range(po):
+                a = obs_Phi[i, mm]
+                xm = xhat[mm]
+                for c in range(n_l):
+                    row[c] += a * xm[c]
+        for i in range(po):
+            for c in range(n_l):
+                xhat[i, c] = new[i, c]
+        valve_step_lanes(plant_params, states, u_plant, y, valve_work)
+        for c in range(n_l):
+            if alive[c] and _check_diverged(c, j, n_steps, y[c], xhat[0, c], y_out, x_out, u_out,
+                                            aux_out, status_out):
                 alive[c] = False
                 n_alive -= 1
         if n_alive == 0:
@@ -366,11 +510,22 @@ def run_batch(
                 ))
             lane_tables.append(tables_set)
         work = new_workspace(lane_tables[0][0])
+        controller_lanes = plant_kind == PLANT_VALVE and not use_pid and c1 - c0 >= VALVE_LANES_MIN
         for s in range(n_s):
             np.random.seed(seeds[c0, s])
             pstate = np.zeros((c1 - c0, PID_STATES))
             pstate[:, 0] = u0[s]  # bumpless: the integrator holds the start input
             lane_states = np.ascontiguousarray(states[c0:c1, s])
+            if controller_lanes:
+                _run_mptsc_lanes(
+                    plant_params[s], lane_states, lane_tables, work,
+                    obs_Phi, obs_Gamma, obs_L, observer_on, input_rate, eq1_set, thresholds,
+                    u_min, u_max, u0[s], dt, starts[s], targets[s], n_pre, n_steps[s], x_op, u_op, pattern,
+                    shift_bounds, ff_starts[s], ff_targets[s], y_out[c0:c1, s], x_out[c0:c1, s],
+                    u_out[c0:c1, s], xhat_out[c0:c1, s], aux_out[c0:c1, s], status_out[c0:c1, s],
+                )
+                states[c0:c1, s] = lane_states
+                continue
             _run_lanes(
                 plant_kind, plant_params[s], lane_states,
                 lane_tables, work, use_pid, pid_gains[c0:c1], pstate,
