@@ -210,9 +210,10 @@ def observer_update(xhat, new, obs_Phi, obs_Gamma, obs_L, y, u, x_op, u_op):  # 
 VALVE_LANES_MIN = 4
 
 #: candidates advanced in lockstep per compiled loop on the valve (:func:`run_batch`); the valve
-#: configs' ray chunk (``parallel.chunk_size``) is one such group. 3 AVX2 vectors of 4 lanes;
-#: 16 or 48 lanes gain 1-4 % more (``mptsc benchmark sim``)
-LANES = 12
+#: configs' ray chunk (``parallel.chunk_size``) is one such group (48 / 24: one per worker of 2).
+#: The MPTSC step in lanes runs loops of L iterations, so its per-loop cost needs L: 12 lanes
+#: gave 1.3-1.4x the scalar loop, 24 1.8-2.0x, 48 2.0-2.2x (valve, default config)
+LANES = 24
 
 
 @njit(cache=True, inline="always")
