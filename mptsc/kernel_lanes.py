@@ -248,7 +248,8 @@ def _feasible_intervals(lanes, work):  # pragma: no cover - compiled
 @njit(cache=True, error_model="numpy")
 def _costs(lanes, x, x_f, work):  # pragma: no cover - compiled
     """J_j of every candidate and lane into work.costs (n_u, L): the kernel's cost pass, its
-    operations in its order (the fused forms for m = 1, 2 and the general sum of squares)."""
+    operations in its order (the fused form for the tuner's m = 2, else the general sum of
+    squares, which for m = 1 is the kernel's fused form too: 0 + e0² is e0² exactly)."""
     gamma = lanes.gamma
     gamma_f = lanes.gamma_f
     inputs = lanes.inputs
@@ -286,19 +287,7 @@ def _costs(lanes, x, x_f, work):  # pragma: no cover - compiled
         al = a0[l]
         g0 = gamma[l, 0]
         wl = weights[l]
-        if m == 1:
-            z0 = z[l, 0]
-            h0 = gamma_f[l, 0]
-            for j in range(n_u):
-                uj = inputs[j]
-                ej = effort[j]
-                cj = costs[j]
-                for c in range(n_l):
-                    u = uj[c]
-                    e0 = z0[c] + u * h0[c]
-                    w = zeta[c] if (al[c] + u * g0[c]) * side[c] < 0.0 else 1.0
-                    cj[c] += wl[c] * (w * (e0 * e0) + ej[c])
-        elif m == 2:
+        if m == 2:
             z0 = z[l, 0]
             h0 = gamma_f[l, 0]
             z1 = z[l, 1]

@@ -134,3 +134,27 @@ def test_the_adaptive_set_in_lanes_is_the_one_of_each_lane(ratio):
         fill_adaptive_inputs(alone, pattern, v)
         assert np.array_equal(out[:, c], alone)
         assert np.array_equal(np.signbit(out[:, c]), np.signbit(alone))
+
+
+def test_the_lane_step_is_vectorised_across_lanes():
+    """LLVM turns the cost pass and the feasible intervals (their divisions) into vector
+    instructions across the lanes (any width). A call or a branch left in a lane loop makes it
+    scalar again and this test fail; the speed is measured by ``mptsc benchmark sim``.
+    Compiled afresh: numba does not show cached code's IR."""
+    import re
+
+    from numba import njit
+
+    from mptsc import kernel_lanes
+
+    tables = _batch(np.random.default_rng(2), 8)
+    lanes = _lanes_of(tables)
+    work = new_lane_workspace(lanes)
+    p = tables[0].gamma.shape[1]
+    x = np.ones((p, 8))
+    costs = njit(error_model="numpy")(kernel_lanes._costs.py_func)
+    intervals = njit(error_model="numpy")(kernel_lanes._feasible_intervals.py_func)
+    costs(lanes, x, x, work)
+    intervals(lanes, work)
+    assert re.search(r"fmul <\d+ x double>", next(iter(costs.inspect_llvm().values()))), "cost pass"
+    assert re.search(r"fdiv <\d+ x double>", next(iter(intervals.inspect_llvm().values()))), "intervals"

@@ -157,7 +157,7 @@ def mptsc_decision(tables_set, work, z, x_f, xhat, state, u, ref, eq1_set, thres
     sliced loop calls it; :func:`_run_lanes` spells the same steps out inline, because a call
     boundary here costs about a quarter of the loop's speed (numba reference-counts the ~20
     arrays passed on every call, and inline="always" did not win it back).
-    KEEP IN SYNC with the inline copy in _run_lanes();
+    KEEP IN SYNC with the inline copies in _run_lanes() and _run_mptsc_lanes() (lane last);
     tests/hil/bench/test_emulator_equivalence.py checks that both give the same bits.
     With an adaptive input set (``pattern[0] > 0``, :mod:`mptsc.adaptive_inputs`) the candidates
     are placed at ``v_prev[0]`` (the previous input (rate), updated here) before the choice.
@@ -193,7 +193,8 @@ def mptsc_decision(tables_set, work, z, x_f, xhat, state, u, ref, eq1_set, thres
 @njit(cache=True)
 def observer_update(xhat, new, obs_Phi, obs_Gamma, obs_L, y, u, x_op, u_op):  # pragma: no cover
     """Predictor-form Luenberger update in place: x̂ ← Φ x̂ + Γ (u − u_op) + L ((y − x_op) − x̂₁).
-    KEEP IN SYNC with the inline copy in _run_lanes() (bit identity tested)."""
+    KEEP IN SYNC with the inline copies in _run_lanes() and _run_mptsc_lanes() (bit identity
+    tested)."""
     po = xhat.shape[0]
     innovation = (y - x_op) - xhat[0]
     for i in range(po):
@@ -493,8 +494,9 @@ def run_batch(
     fixed set ``inputs``), which then rewrites ``inputs`` on every sample; shift_bounds: see
     :func:`mptsc_decision` (rewrites ``x_min``/``x_max``: pass copies); ff_starts, ff_targets (S,):
     the static-map feed-forward at each scenario's start and target (zeros without it).
-    ``lanes``: candidates per :func:`_run_lanes` call on the valve (the linear plant draws its
-    noise from numba's generator, seeded per candidate and scenario, so it runs one lane)."""
+    ``lanes``: candidates per lane loop on the valve: :func:`_run_mptsc_lanes` for MPTSC with at
+    least VALVE_LANES_MIN of them, else :func:`_run_lanes` (the linear plant draws its noise
+    from numba's generator, seeded per candidate and scenario, so it runs one lane)."""
     n_c = states.shape[0]
     n_s = states.shape[1]
     n_m = phi.shape[1]

@@ -5,7 +5,8 @@ One evaluation = one candidate over the default scenarios of configs/valve_sim.t
 
 * compiled: ``tuning.sim.closed_loop`` (one compiled call, all scenarios), on one core: the
   scalar loop (one candidate after the other, ``lanes=1``), and the lane loop (``LANES``
-  candidates in lockstep, the valve's RK4 vectorised across them), timed interleaved, with
+  candidates in lockstep, their MPTSC steps, observers and valve RK4 vectorised across them),
+  timed interleaved, with
   their ratio (issue 16's targets: >= 300 evals/s/core and >= 2.5x);
 * typical user code: ``TrajectorySetController.step`` and ``LuenbergerObserver.update`` in Python
   each sample, the valve integrated by ``scipy.integrate.solve_ivp`` (RK45) between samples with
