@@ -25,7 +25,7 @@ import numpy as np
 
 from tuning.search.config import TuneConfig
 from tuning.sim.closed_loop import LANES, STATUS_OK, simulate
-from tuning.sim.metrics import MetricSettings, penalty_metrics, score, step_metrics
+from tuning.sim.metrics import MetricSettings, penalty_metrics, score, step_metrics_rows
 from tuning.sim.plants import loop_setup, make_plant
 from tuning.sim.scenarios import Perturbation, scenario_arrays
 
@@ -109,30 +109,23 @@ class SimulationEvaluator:
         t0 = time.perf_counter()
         n = len(candidates)
         ok_idx = [i for i, c in enumerate(candidates) if _params_ok(c.params)]
-        per_all = []
-        statuses = [Status.CANDIDATE_FAULT] * n
+        per_all = np.zeros((n, len(scenarios), 6))  # per candidate and scenario
+        good = np.zeros(n, dtype=bool)
+        good[ok_idx] = True
+        for s, sc in enumerate(scenarios):
+            per_all[~good, s] = penalty_metrics(sc.duration_s, sc.target - sc.start, self.settings)
         if ok_idx:
             batch, arrays = self.simulate([candidates[i] for i in ok_idx], scenarios, pert)
-        for i in range(n):
-            per = np.zeros((len(scenarios), 6))
-            good = i in ok_idx
-            if good:
-                b = ok_idx.index(i)
-                for s, sc in enumerate(scenarios):
-                    ns = int(batch.n_steps[s])
-                    m, fine = step_metrics(
-                        batch.x[b, s, :ns], batch.u[b, s, :ns], batch.dt, sc.start, sc.target, self.settings
-                    )
-                    fine = fine and batch.status[b, s] == STATUS_OK
-                    if not fine:
-                        m = penalty_metrics(ns * batch.dt, sc.target - sc.start, self.settings)
-                        good = False
-                    per[s] = m
-            else:
-                for s, sc in enumerate(scenarios):
-                    per[s] = penalty_metrics(sc.duration_s, sc.target - sc.start, self.settings)
-            per_all.append(per)
-            statuses[i] = Status.COMPLETE if good else Status.CANDIDATE_FAULT
+            for s, sc in enumerate(scenarios):
+                ns = int(batch.n_steps[s])
+                m, fine = step_metrics_rows(
+                    batch.x[:, s, :ns], batch.u[:, s, :ns], batch.dt, sc.start, sc.target, self.settings
+                )
+                fine &= batch.status[:, s] == STATUS_OK
+                m[~fine] = penalty_metrics(ns * batch.dt, sc.target - sc.start, self.settings)
+                per_all[ok_idx, s] = m
+                good[ok_idx] &= fine
+        statuses = [Status.COMPLETE if g else Status.CANDIDATE_FAULT for g in good]
         faulted = np.array([st is Status.CANDIDATE_FAULT for st in statuses])
         F, G, metrics = score(per_all, faulted, self.cfg)
         wall = (time.perf_counter() - t0) / max(n, 1)

@@ -56,29 +56,49 @@ def step_metrics(
     x: np.ndarray, u: np.ndarray, dt: float, start: float, target: float, settings: MetricSettings
 ) -> tuple[np.ndarray, bool]:
     """Metrics (len(METRIC_NAMES),) of one trace x (N,) and u (N,); returns (metrics, ok)."""
-    n = x.shape[0]
+    m, ok = step_metrics_rows(np.asarray(x, float)[None], np.asarray(u, float)[None], dt, start, target, settings)
+    return m[0], bool(ok[0])
+
+
+def step_metrics_rows(
+    x: np.ndarray, u: np.ndarray, dt: float, start: float, target: float, settings: MetricSettings
+) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`step_metrics` of R traces of one scenario at once: x, u (R, N) -> metrics
+    (R, len(METRIC_NAMES)) and ok (R,) bool (a row that is not finite: the penalties, not ok).
+    Each row's figures are those of the row alone, bit for bit: the means and sums reduce along
+    the contiguous last axis, which numpy sums pairwise per row as it does a 1-D trace."""
+    x = np.asarray(x, float)
+    u = np.asarray(u, float)
+    n_r, n = x.shape
     duration = n * dt
     step = target - start
-    if n == 0 or not (np.all(np.isfinite(x)) and np.all(np.isfinite(u))):
-        return penalty_metrics(duration, step, settings), False
+    out = np.tile(penalty_metrics(duration, step, settings), (n_r, 1))
+    ok = np.zeros(n_r, dtype=bool)
+    if n == 0:
+        return out, ok
+    ok = np.all(np.isfinite(x), axis=1) & np.all(np.isfinite(u), axis=1)
+    if not ok.any():
+        return out, ok
+    x = x[ok]
+    u = u[ok]
     sign = 1.0 if step > 0 else -1.0
     e = (x - start) / step
-    above10 = np.flatnonzero(e >= 0.1)
-    above90 = np.flatnonzero(e >= 0.9)
-    if above90.size == 0 or above10.size == 0:
-        rise = duration
-    else:
-        rise = (above90[0] - above10[0]) * dt
+    above10 = e >= 0.1
+    above90 = e >= 0.9
+    reached = above10.any(axis=1) & above90.any(axis=1)
+    rise = np.where(reached, (np.argmax(above90, axis=1) - np.argmax(above10, axis=1)) * dt, duration)
     band = max(settings.band_step_pct / 100.0 * abs(step), settings.band_stroke_pct / 100.0 * settings.stroke)
-    outside = np.flatnonzero(np.abs(x - target) >= band)
-    settling = 0.0 if outside.size == 0 else min((outside[-1] + 1) * dt, duration)
-    overshoot = 100.0 * float(np.max(sign * (x - target))) / abs(step)
+    outside = np.abs(x - target) >= band
+    last_out = n - 1 - np.argmax(outside[:, ::-1], axis=1)
+    settling = np.where(outside.any(axis=1), np.minimum((last_out + 1) * dt, duration), 0.0)
+    overshoot = 100.0 * np.max(sign * (x - target), axis=1) / abs(step)
     n_tail = max(2, int(round(settings.tail_fraction * n)))
-    tail = x[-n_tail:]
-    sse = abs(float(np.mean(tail)) - target)
-    limit_cycle = 0.5 * float(np.max(tail) - np.min(tail))
-    chatter = float(np.sum(np.abs(np.diff(u[-n_tail:]))))
-    return np.array([rise, settling, overshoot, sse, limit_cycle, chatter]), True
+    tail = x[:, -n_tail:]
+    sse = np.abs(np.mean(tail, axis=1) - target)
+    limit_cycle = 0.5 * (np.max(tail, axis=1) - np.min(tail, axis=1))
+    chatter = np.sum(np.abs(np.diff(u[:, -n_tail:], axis=1)), axis=1)
+    out[ok] = np.stack([rise, settling, overshoot, sse, limit_cycle, chatter], axis=1)
+    return out, ok
 
 
 def aggregate(per_scenario: np.ndarray, how: str) -> np.ndarray:

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from tuning.sim.metrics import MetricSettings, aggregate, penalty_metrics, step_metrics
+from tuning.sim.metrics import MetricSettings, aggregate, penalty_metrics, step_metrics, step_metrics_rows
 
 control = pytest.importorskip("control")
 
@@ -62,6 +62,49 @@ def test_nan_and_divergence_get_finite_penalties():
     per = np.array([[1.0, 2.0, 3.0, 0, 0, 0], [2.0, 1.0, 5.0, 0, 0, 0]])
     assert aggregate(per, "worst").tolist()[:3] == [2.0, 2.0, 5.0]
     assert aggregate(per, "mean").tolist()[:3] == [1.5, 1.5, 4.0]
+
+
+def _one_trace_reference(x, u, dt, start, target, s):
+    """The metrics of one trace as the evaluator computed them before rows (1-D numpy)."""
+    n = x.size
+    step = target - start
+    e = (x - start) / step
+    a10, a90 = np.flatnonzero(e >= 0.1), np.flatnonzero(e >= 0.9)
+    rise = n * dt if a90.size == 0 or a10.size == 0 else (a90[0] - a10[0]) * dt
+    band = max(s.band_step_pct / 100.0 * abs(step), s.band_stroke_pct / 100.0 * s.stroke)
+    out = np.flatnonzero(np.abs(x - target) >= band)
+    settling = 0.0 if out.size == 0 else min((out[-1] + 1) * dt, n * dt)
+    overshoot = 100.0 * float(np.max(np.sign(step) * (x - target))) / abs(step)
+    k = max(2, int(round(s.tail_fraction * n)))
+    tail = x[-k:]
+    return np.array([rise, settling, overshoot, abs(float(np.mean(tail)) - target),
+                     0.5 * float(np.max(tail) - np.min(tail)), float(np.sum(np.abs(np.diff(u[-k:]))))])
+
+
+@pytest.mark.parametrize("n", [37, 1000, 2001])
+def test_rows_give_each_trace_its_own_bits(n):
+    """A batch of traces (the evaluator's candidates of one scenario) gets, row by row, the
+    very bits of the one-trace formula: the tail mean and chatter sum reduce pairwise per row
+    as numpy does a 1-D trace (sums of 1000+ samples in another order differ in the last
+    bits). A row that is not finite gets the penalties alone."""
+    rng = np.random.default_rng(n)
+    dt, start, target = 1e-4, 20.0, 50.0
+    t = np.arange(n) * dt
+    rate = rng.uniform(50.0, 2000.0, 9)[:, None]
+    x = start + (target - start) * (1 - np.exp(-rate * t) * np.cos(3 * rate * t))
+    x += rng.normal(0.0, 0.05, x.shape) * rng.uniform(0.3, 3.0, (9, 1)) ** 7
+    x[2] = start + 0.3 * (target - start) * (1 - np.exp(-rate[2] * t))  # never reaches 90 %
+    x[4, n // 3] = np.nan
+    u = rng.normal(0.0, 10.0, x.shape)
+    s = MetricSettings(2.0, 0.2, 200.0, 0.2)
+    m, ok = step_metrics_rows(x, u, dt, start, target, s)
+    assert ok.tolist() == [True] * 4 + [False] + [True] * 4
+    for i in range(9):
+        want = penalty_metrics(n * dt, target - start, s) if i == 4 else _one_trace_reference(
+            x[i], u[i], dt, start, target, s)
+        assert np.array_equal(m[i], want), i
+        one, fine = step_metrics(x[i], u[i], dt, start, target, s)
+        assert np.array_equal(one, m[i]) and fine == ok[i]
 
 
 def test_evaluator_penalises_a_diverging_candidate():
