@@ -245,11 +245,66 @@ def _feasible_intervals(lanes, work):  # pragma: no cover - compiled
         out_hi[c] = upper[c] + mm
 
 
+@njit(cache=True, inline="always")
+def _term(u, effort, side, zeta, z0, z1, h0, h1, a0, g0, weight):  # pragma: no cover - compiled
+    """One point's m = 2 cost term of input u in one lane, the kernel's fused form:
+    weight (w (e0² + e1²) + effort) with e = z + u h and w = zeta where the prediction of x1
+    (a0 + u g0, from the target) lies on the other side of the target than ``side``."""
+    e0 = z0 + u * h0
+    e1 = z1 + u * h1
+    w = zeta if (a0 + u * g0) * side < 0.0 else 1.0
+    return weight * (w * (e0 * e0 + e1 * e1) + effort)
+
+
+@njit(cache=True, error_model="numpy")
+def _five_points(lanes, work, first):  # pragma: no cover - compiled
+    """Add the m = 2 cost terms of the points first .. first + 4 to work.costs (the pass of
+    first = 0 starts the sums at 0), point after point as the one-point passes of
+    :func:`_costs` add them (the same sums in the same order), in one pass over inputs and
+    lanes: a lane's coefficients of the five points are loaded once an input instead of once
+    an input and point (the cost pass is bound by its loads)."""
+    gamma = lanes.gamma
+    gamma_f = lanes.gamma_f
+    weights = lanes.weights
+    zeta = lanes.zeta
+    r = lanes.r
+    inputs = lanes.inputs
+    z = work.z
+    a0 = work.a0
+    costs = work.costs
+    side = work.side
+    n_u, n_l = inputs.shape
+    l0, l1, l2, l3, l4 = first, first + 1, first + 2, first + 3, first + 4
+    a_0, a_1, a_2, a_3, a_4 = a0[l0], a0[l1], a0[l2], a0[l3], a0[l4]
+    g_0, g_1, g_2, g_3, g_4 = gamma[l0, 0], gamma[l1, 0], gamma[l2, 0], gamma[l3, 0], gamma[l4, 0]
+    w_0, w_1, w_2, w_3, w_4 = weights[l0], weights[l1], weights[l2], weights[l3], weights[l4]
+    y_0, y_1, y_2, y_3, y_4 = z[l0, 0], z[l1, 0], z[l2, 0], z[l3, 0], z[l4, 0]
+    v_0, v_1, v_2, v_3, v_4 = z[l0, 1], z[l1, 1], z[l2, 1], z[l3, 1], z[l4, 1]
+    h_0, h_1, h_2, h_3, h_4 = gamma_f[l0, 0], gamma_f[l1, 0], gamma_f[l2, 0], gamma_f[l3, 0], gamma_f[l4, 0]
+    k_0, k_1, k_2, k_3, k_4 = gamma_f[l0, 1], gamma_f[l1, 1], gamma_f[l2, 1], gamma_f[l3, 1], gamma_f[l4, 1]
+    for j in range(n_u):
+        uj = inputs[j]
+        cj = costs[j]
+        for c in range(n_l):
+            u = uj[c]
+            ej = r[c] * u * u
+            sc = side[c]
+            zc = zeta[c]
+            acc = 0.0 if first == 0 else cj[c]  # the first pass starts the sums
+            acc += _term(u, ej, sc, zc, y_0[c], v_0[c], h_0[c], k_0[c], a_0[c], g_0[c], w_0[c])
+            acc += _term(u, ej, sc, zc, y_1[c], v_1[c], h_1[c], k_1[c], a_1[c], g_1[c], w_1[c])
+            acc += _term(u, ej, sc, zc, y_2[c], v_2[c], h_2[c], k_2[c], a_2[c], g_2[c], w_2[c])
+            acc += _term(u, ej, sc, zc, y_3[c], v_3[c], h_3[c], k_3[c], a_3[c], g_3[c], w_3[c])
+            acc += _term(u, ej, sc, zc, y_4[c], v_4[c], h_4[c], k_4[c], a_4[c], g_4[c], w_4[c])
+            cj[c] = acc
+
+
 @njit(cache=True, error_model="numpy")
 def _costs(lanes, x, x_f, work):  # pragma: no cover - compiled
     """J_j of every candidate and lane into work.costs (n_u, L): the kernel's cost pass, its
-    operations in its order (the fused form for the tuner's m = 2, else the general sum of
-    squares, which for m = 1 is the kernel's fused form too: 0 + e0² is e0² exactly)."""
+    operations in its order (the fused form for the tuner's m = 2, five points a pass
+    (:func:`_five_points`) and the rest one by one; else the general sum of squares, which
+    for m = 1 is the kernel's fused form too: 0 + e0² is e0² exactly)."""
     gamma = lanes.gamma
     gamma_f = lanes.gamma_f
     inputs = lanes.inputs
@@ -275,15 +330,22 @@ def _costs(lanes, x, x_f, work):  # pragma: no cover - compiled
         al = a0[l]
         for c in range(n_l):
             al[c] = bl[c] - xr[c]
-    for j in range(n_u):
-        uj = inputs[j]
-        ej = effort[j]
-        cj = costs[j]
-        for c in range(n_l):
-            u = uj[c]
-            ej[c] = r[c] * u * u
-            cj[c] = 0.0
-    for l in range(n_p):
+    first = 0
+    if m == 2:  # five points a pass: their coefficients stay in registers over the inputs
+        while first + 5 <= n_p:
+            _five_points(lanes, work, first)
+            first += 5
+    if first < n_p:  # the points one by one: the effort of each input once
+        for j in range(n_u):
+            uj = inputs[j]
+            ej = effort[j]
+            cj = costs[j]
+            for c in range(n_l):
+                u = uj[c]
+                ej[c] = r[c] * u * u
+                if first == 0:
+                    cj[c] = 0.0
+    for l in range(first, n_p):
         al = a0[l]
         g0 = gamma[l, 0]
         wl = weights[l]
@@ -297,11 +359,8 @@ def _costs(lanes, x, x_f, work):  # pragma: no cover - compiled
                 ej = effort[j]
                 cj = costs[j]
                 for c in range(n_l):
-                    u = uj[c]
-                    e0 = z0[c] + u * h0[c]
-                    e1 = z1[c] + u * h1[c]
-                    w = zeta[c] if (al[c] + u * g0[c]) * side[c] < 0.0 else 1.0
-                    cj[c] += wl[c] * (w * (e0 * e0 + e1 * e1) + ej[c])
+                    cj[c] += _term(uj[c], ej[c], side[c], zeta[c], z0[c], z1[c], h0[c], h1[c], al[c],
+                                   g0[c], wl[c])
         else:
             for j in range(n_u):
                 uj = inputs[j]

@@ -13,17 +13,21 @@ import numpy as np
 import pytest
 
 from mptsc.adaptive_inputs import adaptive_pattern, fill_adaptive_inputs, fill_adaptive_lanes
-from mptsc.kernel import assemble_tables, make_workspace, select_index
+from mptsc.kernel import assemble_tables, evaluate_candidates, make_workspace, select_index
 from mptsc.kernel_lanes import load_lane, new_lane_tables, new_lane_workspace, select_lanes
 
 
-def _batch(rng, n_lanes):
-    """n_lanes random ControllerTables of one shape and one set of bounded states (as the lanes
-    of one loop have), each with its own tables, weights, bounds and input set."""
-    p = int(rng.integers(1, 6))
-    n_p = int(rng.integers(1, 7))
-    n_u = int(rng.integers(1, 30))
-    m = int(rng.integers(1, p + 1))
+def _batch(rng, n_lanes, shape=None):
+    """n_lanes random ControllerTables of one shape (random, or ``shape`` = (p, n_p, n_u, m))
+    and one set of bounded states (as the lanes of one loop have), each with its own tables,
+    weights, bounds and input set."""
+    if shape is None:
+        p = int(rng.integers(1, 6))
+        n_p = int(rng.integers(1, 7))
+        n_u = int(rng.integers(1, 30))
+        m = int(rng.integers(1, p + 1))
+    else:
+        p, n_p, n_u, m = shape
     has_lo = rng.uniform(size=p) < 0.6
     has_hi = rng.uniform(size=p) < 0.6
     out = []
@@ -122,6 +126,28 @@ def test_predictions_on_a_bound_gamma_zero_and_overflow_in_single_lanes():
     assert cases > 50
 
 
+@pytest.mark.parametrize("m", [1, 2, 3])
+@pytest.mark.parametrize("n_p", [4, 5, 7, 10, 11])
+def test_every_lane_gets_the_costs_of_its_controller_alone(n_p, m):
+    """The cost of every candidate, bit for bit, against evaluate_candidates of each controller
+    alone (an index hides most last-bit changes): for m = 2 the cost pass takes five points a
+    pass and the rest one by one, so these horizons cover no, one and two five-point passes,
+    with and without a remainder."""
+    rng = np.random.default_rng(100 * n_p + m)
+    for _ in range(8):
+        tables = _batch(rng, 7, shape=(4, n_p, 23, m))
+        lanes = _lanes_of(tables)
+        work = new_lane_workspace(lanes)
+        X = rng.normal(size=(4, 7)) * rng.choice([0.1, 1.0, 10.0], size=7)
+        XF = np.zeros((4, 7))
+        XF[0] = rng.normal(size=7)
+        select_lanes(lanes, X, XF, work, np.zeros(7, dtype=np.int64), np.zeros(7, dtype=bool))
+        for c, t in enumerate(tables):
+            alone = make_workspace(t)
+            evaluate_candidates(t, X[:, c].copy(), XF[:, c].copy(), alone)
+            assert np.array_equal(work.costs[:, c], alone.costs), c
+
+
 @pytest.mark.parametrize("ratio", [None, 1.6])
 def test_the_adaptive_set_in_lanes_is_the_one_of_each_lane(ratio):
     pattern = adaptive_pattern(-50.0, 50.0, 41, 15, 0.5, ratio)
@@ -157,4 +183,9 @@ def test_the_lane_step_is_vectorised_across_lanes():
     costs(lanes, x, x, work)
     intervals(lanes, work)
     assert re.search(r"fmul <\d+ x double>", next(iter(costs.inspect_llvm().values()))), "cost pass"
+    five = njit(error_model="numpy")(kernel_lanes._five_points.py_func)
+    tables = _batch(np.random.default_rng(3), 8, shape=(4, 5, 23, 2))
+    lanes = _lanes_of(tables)
+    five(lanes, new_lane_workspace(lanes), 0)
+    assert re.search(r"fmul <\d+ x double>", next(iter(five.inspect_llvm().values()))), "five points"
     assert re.search(r"fdiv <\d+ x double>", next(iter(intervals.inspect_llvm().values()))), "intervals"

@@ -56,7 +56,8 @@ def step_metrics(
     x: np.ndarray, u: np.ndarray, dt: float, start: float, target: float, settings: MetricSettings
 ) -> tuple[np.ndarray, bool]:
     """Metrics (len(METRIC_NAMES),) of one trace x (N,) and u (N,); returns (metrics, ok)."""
-    m, ok = step_metrics_rows(np.asarray(x, float)[None], np.asarray(u, float)[None], dt, start, target, settings)
+    x_row, u_row = np.asarray(x, float)[None], np.asarray(u, float)[None]
+    m, ok = step_metrics_rows(x_row, u_row, dt, start, target, settings)
     return m[0], bool(ok[0])
 
 
