@@ -126,8 +126,7 @@ class SimulationEvaluator:
                 per_all[ok_idx, s] = m
                 good[ok_idx] &= fine
         statuses = [Status.COMPLETE if g else Status.CANDIDATE_FAULT for g in good]
-        faulted = np.array([st is Status.CANDIDATE_FAULT for st in statuses])
-        F, G, metrics = score(per_all, faulted, self.cfg)
+        F, G, metrics = score(per_all, ~good, self.cfg)
         wall = (time.perf_counter() - t0) / max(n, 1)
         return EvaluationResult(
             F=F, G=G, statuses=statuses, trace_refs=[c.id for c in candidates], metrics=metrics,
