@@ -1,9 +1,15 @@
 """Host side of the protocol: :class:`BenchClient` (one bench, one session), per PROTOCOL.md.
 
-Single-threaded by design: every wait goes through :meth:`BenchClient.pump`, which reads and
-dispatches frames and sends HOST_HEARTBEAT every 100 ms while a session is held. If the
-host process hangs, its heartbeats stop and the bench's watchdog takes the valve to the
-safe state - a heartbeat thread would keep a hung host looking alive.
+One campaign thread drives a client: every wait goes through :meth:`BenchClient.pump`, which
+reads and dispatches frames in bounded slices (:data:`RX_SLICE` frames a call, so a receive
+backlog never delays a command's resend; full slices are counted). HOST_HEARTBEAT goes out
+every 100 ms while a session is held from a thread of its own (:class:`hil.host.keepalive.KeepAlive`),
+on time whatever the campaign thread does, but only while that thread makes progress: stuck
+for more than half the lease (blocked on a lock, an I/O that does not return) or stopped with
+the whole process, the host stops heartbeating and the bench's watchdog takes the valve to the
+safe state one lease later. Frames go out under one send lock (the keep-alive and the
+campaign thread share the bus: python-can's buses allow one sender and one receiver thread at
+a time, as ``can.ThreadSafeBus`` assumes).
 
 Robustness (the bus may drop, duplicate, reorder or even bit-flip frames):
 
@@ -21,6 +27,7 @@ Errors are :class:`HilError` subclasses; times in s.
 from __future__ import annotations
 
 import struct
+import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -39,6 +46,7 @@ from hil.errors import (
     HashMismatch,
     UploadError,
 )
+from hil.host.keepalive import KeepAlive, KeepAliveStats
 from hil.protocol.codec import (
     HEARTBEAT_S,
     PARAM_OFFSETS,
@@ -61,6 +69,10 @@ from hil.protocol.upload import UploadReceiver
 _F32 = struct.Struct("<f")
 #: socketcan error class bit "bus off" in an error frame's id (linux/can/error.h CAN_ERR_BUSOFF)
 CAN_ERR_BUSOFF = 0x40
+#: most frames one :meth:`BenchClient.pump` call dispatches (the rest wait for the next call)
+RX_SLICE = 64
+#: the campaign thread is stuck after this fraction of the lease without progress (heartbeats stop)
+STALL_FRACTION = 0.5
 
 
 def f32_bits(value: float) -> bytes:
@@ -91,7 +103,8 @@ class ResultInfo:
 
 @dataclass
 class ClientCounters:
-    """Frames seen by the client."""
+    """Frames seen by the client; ``rx_full_slices``: pump calls that left frames queued (a
+    receive backlog)."""
 
     frames: int = 0
     foreign: int = 0
@@ -102,6 +115,7 @@ class ClientCounters:
     stale_replies: int = 0
     heartbeats_sent: int = 0
     limit_notifications: int = 0
+    rx_full_slices: int = 0
     last_malformed: str = ""
     errors: dict[str, int] = field(default_factory=dict)
 
@@ -118,6 +132,8 @@ class BenchClient:
         reply_timeout_s: resend a command after this long without reply [s].
         max_resends: resends per command before :class:`BenchTimeout`.
         clock: monotonic clock [s].
+
+    The keep-alive's statistics of the last held session are :attr:`keepalive_stats`.
     """
 
     def __init__(
@@ -141,18 +157,65 @@ class BenchClient:
         self.max_resends = max_resends
         self.clock = clock
         self.counters = ClientCounters()
-        self.held = False
+        self._send_lock = threading.Lock()
+        self._hb_seq = 0
+        self._keepalive = KeepAlive(self._send_heartbeat, period_s=HEARTBEAT_S,
+                                    stall_s=max(STALL_FRACTION * lease_s, 2 * HEARTBEAT_S), clock=clock)
+        self._held = False
         self._seq = 0
-        self._next_hb = 0.0
         self._replies: list[Frame] = []
         self._idents: list[tuple[int, int]] = []
         self._results: list[tuple[int, int, int]] = []
         self._hb_last: tuple[int, int, int, int] | None = None
         self._hb_confirmed: tuple[int, int, int, int] | None = None
+        self._hb_confirmed_at = -float("inf")
         self.heartbeats = 0
         self.boot_at_take: int | None = None
         self._rx: UploadReceiver | None = None
         self.upload_stats = None
+
+    # ------------------------------------------------------------------ session and keep-alive
+    @property
+    def held(self) -> bool:
+        """Whether this client holds the bench (heartbeats go out while it does)."""
+        return self._held
+
+    @held.setter
+    def held(self, value: bool) -> None:
+        value = bool(value)
+        if value and not self._held:
+            self._keepalive.hold()
+        elif not value:
+            self._keepalive.release()
+        self._held = value
+
+    @property
+    def keepalive_stats(self) -> KeepAliveStats:
+        """Heartbeats of the current (or last) held session: sent, gaps, stalls."""
+        return self._keepalive.stats
+
+    @property
+    def stall_s(self) -> float:
+        """The campaign thread counts as stuck after this long without progress [s]."""
+        return self._keepalive.stall_s
+
+    def _send_heartbeat(self) -> None:
+        self._hb_seq = (self._hb_seq + 1) & 0xFF
+        msg = self.codec.encode(Offset.HOST_HEARTBEAT, session_id=self.session_id, seq=self._hb_seq)
+        with self._send_lock:
+            send_all(self.bus, [msg], retry_s=0.5 * HEARTBEAT_S)
+        self.counters.heartbeats_sent += 1
+
+    def _lost(self, what: str) -> str:
+        """*what* (the bench dropped us), with the host's own stall if it explains it."""
+        st = self._keepalive.stats
+        stall = max(st.max_gap_s, st.longest_stall_s)
+        if stall > self.lease_s:
+            why = "its campaign thread made no progress" if st.longest_stall_s >= st.max_gap_s - HEARTBEAT_S \
+                else "this process was not scheduled"
+            return (f"{what}; the host stalled for {stall:.2f} s ({why}; the longest heartbeat gap on the "
+                    f"host's clock was {st.max_gap_s:.2f} s against a lease of {self.lease_s:g} s)")
+        return what
 
     # ------------------------------------------------------------------ low level
     def _next_seq(self) -> int:
@@ -160,28 +223,31 @@ class BenchClient:
         return self._seq
 
     def send(self, msgs: list[can.Message]) -> None:
-        """Send frames (retrying a full TX queue briefly; ``can.CanOperationError`` propagates)."""
-        send_all(self.bus, msgs, retry_s=0.5)
+        """Send frames in order (retrying a full TX queue briefly; ``can.CanOperationError``
+        propagates), each under the send lock it shares with the keep-alive."""
+        for msg in msgs:
+            self._keepalive.progress()
+            with self._send_lock:
+                send_all(self.bus, [msg], retry_s=0.5)
 
     def pump(self, timeout: float) -> int:
-        """Receive and dispatch frames for up to *timeout* s, returning early (after draining
-        the receive queue) once something arrived; heartbeat when due. Returns the number of
-        frames dispatched."""
+        """Receive and dispatch frames for up to *timeout* s, returning early once something
+        arrived (at most :data:`RX_SLICE` frames a call: a backlog waits for the next call,
+        counted in ``counters.rx_full_slices``). Returns the number of frames dispatched."""
+        ka = self._keepalive
         deadline = self.clock() + timeout
-        n = 0
         while True:
-            now = self.clock()
-            if self.held and now >= self._next_hb:
-                self._next_hb = now + HEARTBEAT_S
-                self.counters.heartbeats_sent += 1
-                self.send([self.codec.encode(Offset.HOST_HEARTBEAT, session_id=self.session_id,
-                                             seq=self._next_seq())])
-            wait = max(0.0, min(deadline - now, self._next_hb - now if self.held else deadline - now))
-            msg = self.bus.recv(timeout=wait)
+            ka.progress()
+            msg = self.bus.recv(timeout=max(0.0, min(deadline - self.clock(), 0.05)))
+            n = 0
             while msg is not None:
                 self._dispatch(msg)
                 n += 1
+                if n >= RX_SLICE:
+                    self.counters.rx_full_slices += 1
+                    break
                 msg = self.bus.recv(timeout=0.0)
+            ka.progress()
             if n or self.clock() >= deadline:
                 return n
 
@@ -209,6 +275,7 @@ class BenchClient:
             key = (fr["state"], fr["last_error"], fr["boot_counter"], fr["session_owner"])
             if key == self._hb_last:
                 self._hb_confirmed = key
+                self._hb_confirmed_at = now
             self._hb_last = key
         elif off is Offset.IDENT:
             self._idents.append((fr["config_hash"], fr["dbc_hash"]))
@@ -255,7 +322,8 @@ class BenchClient:
             raise BenchReset(f"bench rebooted: boot counter {self.boot_at_take} -> {hb[2]}")
         if self.held and hb[3] != self.session_id:
             self.held = False
-            raise BenchReset(f"bench lost our session 0x{self.session_id:08X} (owner now 0x{hb[3]:08X})")
+            raise BenchReset(self._lost(f"bench lost our session 0x{self.session_id:08X} "
+                                        f"(owner now 0x{hb[3]:08X}, last error {hb[1]})"))
 
     # ------------------------------------------------------------------ pre-flight
     def preflight(self, timeout_s: float = 5.0, *, require_idle: bool = True) -> BenchInfo:
@@ -337,7 +405,8 @@ class BenchClient:
                                 return fr
                             if self.held and code in (ErrorCode.NOT_TAKEN, ErrorCode.WRONG_SESSION):
                                 self.held = False
-                                raise BenchReset(f"{offset.name}: bench no longer holds our session ({code.name})")
+                                raise BenchReset(self._lost(
+                                    f"{offset.name}: bench no longer holds our session ({code.name})"))
                             raise BenchRefused(f"{offset.name} refused: {code.name}", code)
                         return fr
                 self.check_reset()
@@ -360,7 +429,6 @@ class BenchClient:
                     raise
                 self.pump(0.05)
         self.held = True
-        self._next_hb = self.clock() + HEARTBEAT_S
         # the boot counter at TAKE: wait for a confirmed heartbeat showing us as owner
         deadline = self.clock() + max(1.0, 4 * HEARTBEAT_S + self.reply_timeout_s)
         while self.clock() < deadline:
@@ -425,7 +493,7 @@ class BenchClient:
                             raise BenchRefused(f"{Offset(fr['command']).name} refused: BAD_VALUE", ErrorCode.BAD_VALUE)
                         if code in (ErrorCode.NOT_TAKEN, ErrorCode.WRONG_SESSION):
                             self.check_reset()
-                            raise BenchReset(f"parameter write refused: {ErrorCode(code).name}")
+                            raise BenchReset(self._lost(f"parameter write refused: {ErrorCode(code).name}"))
                 self.check_reset()
             if not pending:
                 return p32
@@ -433,8 +501,13 @@ class BenchClient:
                            f"after {self.max_resends + 1} tries")
 
     def start(self, params: BenchParams) -> None:
-        """START with the digest of the float32 *params*."""
+        """START with the digest of the float32 *params*. The bench state confirmed before it
+        (e.g. UPLOADING of the previous experiment) is forgotten: what :meth:`wait_result`
+        goes by comes from heartbeats received after this call."""
         self._results.clear()
+        self._hb_last = None
+        self._hb_confirmed = None
+        self._hb_confirmed_at = -float("inf")
         self._command(Offset.START, param_digest=params.as_float32().digest())
 
     def abort(self) -> None:
@@ -445,13 +518,17 @@ class BenchClient:
         """Wait for the first RESULT of our session (unconfirmed); raises BenchTimeout/BenchReset.
 
         A lost RESULT is asked for again (UPLOAD_REQUEST with mask 0, answered with RESULT +
-        UPLOAD_INFO once the bench is UPLOADING) every ``reply_timeout_s`` after
-        *poll_after_s* [s] (the expected run time), or as soon as a confirmed heartbeat shows
-        the bench no longer RUNNING.
+        UPLOAD_INFO once the bench is UPLOADING) every ``reply_timeout_s`` while a heartbeat
+        confirmed since START shows the bench UPLOADING for us, and - only when no heartbeat was
+        confirmed for four heartbeat periods (the bus loses them too) - after *poll_after_s* [s]
+        (the expected run time). A bench that is still RUNNING is never asked (it would answer
+        NO_RECORD).
         """
         t0 = self.clock()
         deadline = t0 + timeout_s
-        next_poll = t0 + (timeout_s if poll_after_s is None else poll_after_s)
+        poll_from = t0 + (timeout_s if poll_after_s is None else poll_after_s)
+        next_poll = float("inf")
+        blind_s = 4 * HEARTBEAT_S + self.reply_timeout_s
         while not self._results or self._results[0][0] == Outcome.FAULT:
             now = self.clock()
             if now >= deadline:
@@ -459,8 +536,12 @@ class BenchClient:
                     raise BenchFault("bench reported RESULT(FAULT)")
                 raise BenchTimeout(f"no RESULT within {timeout_s:g} s")
             hb = self._hb_confirmed
-            if hb is not None and hb[0] == BenchState.UPLOADING and hb[3] == self.session_id:
-                next_poll = min(next_poll, now)
+            uploading = hb is not None and hb[0] == BenchState.UPLOADING and hb[3] == self.session_id
+            blind = now >= poll_from and now - self._hb_confirmed_at > blind_s
+            if not (uploading or blind):
+                next_poll = float("inf")
+            elif next_poll == float("inf"):
+                next_poll = now
             if now >= next_poll:
                 self.send([self.codec.encode(Offset.UPLOAD_REQUEST, session_id=self.session_id,
                                              base_block=0, block_mask=0)])
@@ -518,9 +599,12 @@ class BenchClient:
                       accept=lambda fr: fr["error_code"] == ErrorCode.BAD_STATE and fr["state"] == BenchState.IDLE)
 
     def release(self) -> None:
-        """RELEASE the bench (a bench that already dropped us counts as released)."""
+        """RELEASE the bench (a bench that already dropped us counts as released). Heartbeats
+        stop first: RELEASE and its resends renew the lease themselves, and a heartbeat that
+        crosses the acknowledgement would only be refused."""
         if not self.held:
             return
+        self._keepalive.release()
         try:
             self._command(Offset.RELEASE,
                           accept=lambda fr: fr["error_code"] in (ErrorCode.NOT_TAKEN, ErrorCode.WRONG_SESSION))

@@ -14,6 +14,7 @@ the same candidate, scenario and float32 parameters is reused, never run again.
 from __future__ import annotations
 
 import json
+import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -40,6 +41,8 @@ from hil.protocol.bus import open_bus
 from hil.protocol.codec import Outcome
 from hil.protocol.params import BenchParams
 from tuning.errors import InfrastructureError
+
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -166,6 +169,7 @@ class BenchRunner:
         try:
             self.client.release()
         except (HilError, can.CanError):
+            self.client.held = False  # no more heartbeats: the lease runs out
             time.sleep(self.policy.lease_s + 0.2)
         finally:
             self.client.held = False
@@ -198,6 +202,7 @@ class BenchRunner:
                 continue
             exp_id = self._begin(candidate_id, job.index, values)
             self.experiments_run += 1
+            slices0 = self.client.counters.rx_full_slices
             try:
                 m = run_experiment(
                     self.client, bp, job.expected_samples,
@@ -224,8 +229,14 @@ class BenchRunner:
                 status = "COMPLETE" if m.outcome is Outcome.COMPLETE else "CANDIDATE_FAULT"
                 if status == "COMPLETE" and not exp_id.endswith("/a1"):
                     status = "RETRIED"  # complete after recorded failed attempts (maybe before a resume)
+                ka = self.client.keepalive_stats
+                link = {"hb_max_gap_s": round(ka.max_gap_s, 4), "hb_stalls": ka.stalls,
+                        "rx_full_slices": self.client.counters.rx_full_slices - slices0}
                 detail = json.dumps({"outcome": m.outcome.name, "limit": m.limit.name, "n": m.n_samples,
-                                     **{k: round(v, 6) for k, v in m.timings.items()}})
+                                     **{k: round(v, 6) for k, v in m.timings.items()}, **link})
+                log.info("bench %s: %s %s in %.2f s; heartbeat gap max %.0f ms, %d stall(s), receive backlog "
+                         "in %d pump call(s)", self.name, exp_id, status, m.timings["total_s"],
+                         1000 * ka.max_gap_s, ka.stalls, link["rx_full_slices"])
                 self._finish(exp_id, status, detail, m.channels)
                 attempts.append((exp_id, status, detail))
                 return ScenarioRun(status, m.channels, attempts)

@@ -169,10 +169,26 @@ def start_ray(workers: int, address: str = "", quiet: bool = True,
     path = os.environ.get("PYTHONPATH", "")
     if repo not in path.split(os.pathsep):
         os.environ["PYTHONPATH"] = repo + (os.pathsep + path if path else "")
-    with _quiet_fds() if quiet else contextlib.nullcontext():
-        ray.init(address="local", _node_ip_address="127.0.0.1", num_cpus=workers, include_dashboard=False,
-                 **kwargs)
+    try:
+        with _quiet_fds() if quiet else contextlib.nullcontext():
+            ray.init(address="local", _node_ip_address="127.0.0.1", num_cpus=workers, include_dashboard=False,
+                     **kwargs)
+    except Exception as exc:  # noqa: BLE001 - ray raises a bare Exception for a node that did not start
+        if "timed out during startup" not in str(exc):
+            raise
+        raise InfrastructureError(ray_start_timeout_message(str(exc))) from exc
     return True
+
+
+def ray_start_timeout_message(detail: str) -> str:
+    """What to tell a user whose local ray node did not start in time (a slow or loaded
+    machine, a VM, a temporary folder on a slow file system)."""
+    tmp = os.path.join(os.environ.get("RAY_TMPDIR") or os.environ.get("TMPDIR") or "/tmp", "ray")
+    return (f"ray's local node did not start in time ({detail.rstrip('.')}); the machine is too slow or "
+            f"too loaded for ray's start-up waits. Options: run the HIL benches without ray "
+            f"([hil] backend = \"threads\") or the tuning serially ([parallel] backend = \"serial\"); "
+            f"give ray's raylet more time (environment RAY_raylet_start_wait_time_s, seconds); "
+            f"put ray's temporary folder on a local disk (environment RAY_TMPDIR, now {tmp})")
 
 
 @contextlib.contextmanager

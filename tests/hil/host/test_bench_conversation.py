@@ -246,26 +246,39 @@ class Conversation:
             host_bus.shutdown()
 
     def test_host_frozen_watchdog_safe_state(self, make_bus, cfg, sim) -> None:
+        """The campaign thread hangs (blocked, no CPU, no client call) while it holds a running
+        bench: the keep-alive stops after stall_s and the bench's watchdog takes the valve to the
+        safe state one lease later."""
         bench_bus, host_bus = make_bus(), make_bus()
         try:
             with emulated_bench(bench_bus, cfg, SETTINGS, realtime=True) as ep:
                 cl = self.client(host_bus, cfg, lease_s=0.3 * SLACK)
                 cl.preflight()
-                cl.take()
-                bp = params_of(GOOD, 2)  # 3 s realtime
-                cl.start(cl.write_params(bp))
+                started, hang = threading.Event(), threading.Event()
+
+                def campaign() -> None:
+                    cl.take()
+                    cl.start(cl.write_params(params_of(GOOD, 2)))  # 3 s realtime
+                    started.set()
+                    hang.wait(10.0)  # stuck: blocked on something that never comes
+
+                worker = threading.Thread(target=campaign, daemon=True)
+                worker.start()
+                assert started.wait(10.0 * SLACK)
                 assert ep.state is BenchState.RUNNING
-                # the host freezes: no more pump(), no heartbeats
                 t0 = time.monotonic()
-                while ep.state is BenchState.RUNNING and time.monotonic() - t0 < 3.0:
+                while ep.state is BenchState.RUNNING and time.monotonic() - t0 < 5.0 * SLACK:
                     time.sleep(0.01)
                 dt = time.monotonic() - t0
                 assert ep.state is BenchState.IDLE and ep.session_owner == 0
                 assert ep.last_outcome is Outcome.WATCHDOG_ABORT and ep.last_error is ErrorCode.WATCHDOG
-                assert dt < 0.3 * SLACK + 0.5
+                assert dt < cl.stall_s + 0.3 * SLACK + 0.5
+                assert cl.keepalive_stats.stalls == 1
                 safe = ep.engine.safe_trace
                 assert abs(safe["i_coil"][-1]) < 0.01 and safe["x1"][-1] < -110.0
                 assert ep.counters.watchdog_aborts == 1
+                hang.set()
+                worker.join(5.0)
         finally:
             bench_bus.shutdown()
             host_bus.shutdown()
@@ -311,7 +324,9 @@ class Conversation:
         try:
             with emulated_bench(bench_bus, cfg, SETTINGS) as ep:
                 a = self.client(host_a, cfg, lease_s=1.0)
-                a.take()  # ... and a dies: no more heartbeats
+                tuner_a = threading.Thread(target=a.take, daemon=True)  # a takes the bench ...
+                tuner_a.start()
+                tuner_a.join(5.0)  # ... and its campaign thread ends holding it: heartbeats stop
                 b = self.client(host_b, cfg)
                 t0 = time.monotonic()
                 info = b.preflight(timeout_s=5.0)
