@@ -36,7 +36,8 @@ def make(build: str, *targets: str, step: str = "double", sanitize: bool = False
 
 
 class Frame(C.Structure):
-    _fields_ = [("id", C.c_uint32), ("len", C.c_uint8), ("flags", C.c_uint8), ("data", C.c_uint8 * 8)]
+    _fields_ = [("id", C.c_uint32), ("len", C.c_uint8), ("flags", C.c_uint8), ("data", C.c_uint8 * 8),
+                ("t_us", C.c_uint64)]
 
 
 P = C.c_void_p
@@ -85,8 +86,10 @@ def load(build: str, step: str = "double", config: Path = DEFAULT_CONFIG) -> C.C
     return lib
 
 
-def to_frame(msg: can.Message) -> Frame:
+def to_frame(msg: can.Message, t_us: int = 0) -> Frame:
+    """*msg* as the HAL hands it to the bench; *t_us*: its arrival on the bench clock (0 = unknown)."""
     f = Frame()
+    f.t_us = t_us
     f.id = msg.arbitration_id
     data = bytes(msg.data)[:8]
     f.len = len(data) if msg.dlc is None else min(msg.dlc, 8)
@@ -117,7 +120,8 @@ class CBench:
         base_id, boot_counter: as the firmware's bench_init takes them.
         noise_std: sim plant sensor noise [%]; seed: its stream.
     Attributes: ``now_us`` (the bench's clock, set it to advance time), ``sent`` (frames the
-    bench sent, as ``can.Message``), ``busy`` (make can_send report a full TX queue).
+    bench sent, as ``can.Message``), ``rx`` (frames can_recv hands out: ``can.Message`` or
+    ``(can.Message, arrival_us)``), ``busy`` (make can_send report a full TX queue).
     """
 
     def __init__(self, lib: C.CDLL, *, base_id: int = 0x100, boot_counter: int = 1, noise_std: float = 0.0,
@@ -125,7 +129,7 @@ class CBench:
         self.lib = lib
         self.now_us = 1_000_000
         self.sent: list[can.Message] = []
-        self.rx: list[can.Message] = []
+        self.rx: list[can.Message | tuple[can.Message, int]] = []
         self.busy = False
         self._bench = C.create_string_buffer(lib.bench_sizeof())
         self._plant = C.create_string_buffer(lib.sim_plant_sizeof())
@@ -146,13 +150,15 @@ class CBench:
     def _recv(self, ctx: int, fp) -> int:
         if not self.rx:
             return 0
-        fp[0] = to_frame(self.rx.pop(0))
+        item = self.rx.pop(0)
+        fp[0] = to_frame(*item) if isinstance(item, tuple) else to_frame(item)
         return 1
 
-    def handle(self, msg: can.Message) -> list[can.Message]:
-        """Process one frame (bench_on_frame); returns what the bench sent in reply."""
+    def handle(self, msg: can.Message, t_us: int = 0) -> list[can.Message]:
+        """Process one frame (bench_on_frame) that arrived at *t_us* (0 = unknown); returns what
+        the bench sent in reply."""
         n = len(self.sent)
-        self.lib.bench_on_frame(self._bench, C.byref(to_frame(msg)))
+        self.lib.bench_on_frame(self._bench, C.byref(to_frame(msg, t_us)))
         return self.sent[n:]
 
     def poll(self) -> list[can.Message]:

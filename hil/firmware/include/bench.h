@@ -46,6 +46,10 @@ typedef struct bench_frame {
     uint8_t len;      /* data bytes (0..8 classic) */
     uint8_t flags;    /* BENCH_FRAME_* */
     uint8_t data[8];
+    /* arrival time on the HAL's clock_us [us] (receive timestamp of the driver), 0 = unknown;
+     * the bench judges a host's lease by it, so a host frame that waited in the receive queue
+     * while the bench was busy counts when it arrived (0: when it is processed). Ignored on send. */
+    uint64_t t_us;
 } bench_frame_t;
 
 enum bench_offset {

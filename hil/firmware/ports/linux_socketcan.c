@@ -21,6 +21,7 @@
 #include <sys/ioctl.h>
 #include <sys/mman.h>
 #include <sys/socket.h>
+#include <sys/uio.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -67,13 +68,42 @@ static int can_send(void *ctx, const bench_frame_t *f)
     return -1;
 }
 
+/* the arrival of a received frame on clock_us, from its kernel receive timestamp
+ * (SO_TIMESTAMPNS, CLOCK_REALTIME): now - age; 0 (unknown) if the age is not plausible */
+static uint64_t arrival_us(const struct timespec *rx)
+{
+    struct timespec real;
+    int64_t age_us;
+    uint64_t now = clock_us(NULL);
+    clock_gettime(CLOCK_REALTIME, &real);
+    age_us = ((int64_t)real.tv_sec - (int64_t)rx->tv_sec) * 1000000 + ((int64_t)real.tv_nsec - (int64_t)rx->tv_nsec) / 1000;
+    if (age_us < 0 || age_us > 5000000 || (uint64_t)age_us >= now) return 0; /* clock stepped */
+    return now - (uint64_t)age_us;
+}
+
 static int can_recv(void *ctx, bench_frame_t *f)
 {
     port_t *p = (port_t *)ctx;
     struct can_frame cf;
-    ssize_t n = recv(p->fd, &cf, sizeof cf, MSG_DONTWAIT);
+    struct iovec iov = {&cf, sizeof cf};
+    char ctrl[CMSG_SPACE(sizeof(struct timespec))];
+    struct msghdr mh;
+    struct cmsghdr *c;
+    ssize_t n;
+    memset(&mh, 0, sizeof mh);
+    mh.msg_iov = &iov;
+    mh.msg_iovlen = 1;
+    mh.msg_control = ctrl;
+    mh.msg_controllen = sizeof ctrl;
+    n = recvmsg(p->fd, &mh, MSG_DONTWAIT);
     if (n != (ssize_t)sizeof cf) return 0;
     memset(f, 0, sizeof *f);
+    for (c = CMSG_FIRSTHDR(&mh); c != NULL; c = CMSG_NXTHDR(&mh, c))
+        if (c->cmsg_level == SOL_SOCKET && c->cmsg_type == SCM_TIMESTAMPNS) {
+            struct timespec ts;
+            memcpy(&ts, CMSG_DATA(c), sizeof ts);
+            f->t_us = arrival_us(&ts);
+        }
     f->flags = (uint8_t)(((cf.can_id & CAN_EFF_FLAG) ? BENCH_FRAME_EXT : 0) | ((cf.can_id & CAN_RTR_FLAG) ? BENCH_FRAME_RTR : 0)
                          | ((cf.can_id & CAN_ERR_FLAG) ? BENCH_FRAME_ERR : 0));
     f->id = cf.can_id & ((cf.can_id & CAN_EFF_FLAG) ? CAN_EFF_MASK : CAN_SFF_MASK);
@@ -86,6 +116,7 @@ static int open_can(const char *channel)
 {
     struct sockaddr_can addr;
     struct ifreq ifr;
+    int on = 1;
     int fd = socket(PF_CAN, SOCK_RAW, CAN_RAW);
     if (fd < 0) { perror("socket(PF_CAN)"); return -1; }
     memset(&ifr, 0, sizeof ifr);
@@ -95,6 +126,9 @@ static int open_can(const char *channel)
     addr.can_family = AF_CAN;
     addr.can_ifindex = ifr.ifr_ifindex;
     if (bind(fd, (struct sockaddr *)&addr, sizeof addr) < 0) { perror("bind"); close(fd); return -1; }
+    /* kernel receive timestamps: the bench judges the host's lease by a frame's arrival */
+    if (setsockopt(fd, SOL_SOCKET, SO_TIMESTAMPNS, &on, sizeof on) < 0)
+        fprintf(stderr, "warning: no receive timestamps (SO_TIMESTAMPNS: %s): the lease is judged when a frame is processed\n", strerror(errno));
     return fd;
 }
 

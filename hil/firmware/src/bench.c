@@ -357,7 +357,7 @@ static void dispatch(bench_t *b, int off, const uint8_t *d, uint64_t now, replie
         return;
     case OFF_RELEASE:
         if (b->state == ST_RUNNING) {
-            replies_t dropped = {0, {{0, 0, 0, {0}}}};
+            replies_t dropped = {0, {{0, 0, 0, {0}, 0}}};
             host_abort(b, &dropped); /* as the Python endpoint: no RESULT, the session ends */
         }
         to_idle(b);
@@ -412,6 +412,7 @@ void bench_on_frame(bench_t *b, const bench_frame_t *f)
     if (!known_offset(off) || f->len != 8) { b->counters.malformed++; return; }
     if (off >= OFF_BENCH_HEARTBEAT) { b->counters.unexpected++; return; }
     now = now_us(b);
+    if (f->t_us != 0 && f->t_us < now) now = f->t_us; /* the lease is judged at arrival */
     check_lease(b, now);
     out.n = 0;
     sid = get_u32(f->data);
@@ -499,15 +500,22 @@ static void stream(bench_t *b, int budget)
 void bench_poll(bench_t *b)
 {
     bench_frame_t f;
-    uint64_t now = now_us(b);
+    uint64_t now = now_us(b), last_arrival = 0;
     int i;
     if (now >= b->next_hb_us) {
         f = heartbeat(b);
         send(b, &f);
         b->next_hb_us = now + BENCH_HEARTBEAT_US;
     }
-    for (i = 0; i < BENCH_RX_PER_POLL && b->hal->can_recv(b->hal->ctx, &f) == 1; ++i) bench_on_frame(b, &f);
-    check_lease(b, now_us(b));
+    for (i = 0; i < BENCH_RX_PER_POLL && b->hal->can_recv(b->hal->ctx, &f) == 1; ++i) {
+        bench_on_frame(b, &f);
+        last_arrival = f.t_us;
+    }
+    /* the lease runs out now - unless frames are still queued (the RX budget is spent): then
+     * only as of the last frame's arrival, as a heartbeat still queued may renew it */
+    now = now_us(b);
+    if (i == BENCH_RX_PER_POLL && last_arrival != 0 && last_arrival < now) now = last_arrival;
+    check_lease(b, now);
     if (b->state == ST_UPLOADING) stream(b, 256);
 }
 

@@ -302,3 +302,46 @@ def test_c_bench_in_double_records_the_python_loop_bit_for_bit(tmp_path, shipped
             assert models == ({0} if scenario_id == 0 else {0, 1}), models
         for i, name in enumerate(("x_ref", "x1", "u", "i_coil")):
             np.testing.assert_array_equal(raw[:, i], want[name], err_msg=f"{shipped} scenario {scenario_id} {name}")
+
+
+# ---------------------------------------------------------------------------- lease by arrival time
+
+
+def test_lease_judged_at_arrival_time(lib) -> None:
+    """A heartbeat that arrived before the lease ran out but is processed after it (the bench
+    was busy) renews the lease; one whose arrival is unknown (t_us = 0) or after expiry does not."""
+    for arrival, kept in ((1_900_000, True), (0, False), (2_100_000, False)):
+        c = CBench(lib)
+        assert c.handle(pv.take(pv.S1, 1, 1000))  # at 1.0 s: the lease runs to 2.0 s
+        c.now_us = 2_500_000
+        reply = _decode(c.handle(pv.cmd(0x04, pv.S1, 2), t_us=arrival))
+        if kept:
+            assert reply == [] and c.status() == (BenchState.IDLE, ErrorCode.NONE, 1, pv.S1)
+            c.now_us = 2_850_000  # renewed at arrival: runs to 2.9 s
+            c.poll()
+            assert c.status()[3] == pv.S1
+            c.now_us = 2_950_000
+            c.poll()
+        else:
+            assert reply[0]["error_code"] == ErrorCode.NOT_TAKEN
+        assert c.status() == (BenchState.IDLE, ErrorCode.LEASE_EXPIRED, 1, 0)
+
+
+def test_poll_with_a_backlog_keeps_a_lease_a_queued_heartbeat_renews(lib) -> None:
+    """More frames queued than one poll reads (foreign traffic, then the owner's heartbeat):
+    the first poll must not expire the lease at its own time, the second reads the heartbeat."""
+    for with_times in (True, False):
+        c = CBench(lib)
+        assert c.handle(pv.take(pv.S1, 1, 1000))
+        foreign = [pv.raw(0x04, bytes(8), base=0x300) for _ in range(24)]  # another bench's ids
+        c.rx = [(m, 1_800_000 + 1000 * k) if with_times else m for k, m in enumerate(foreign)]
+        hb = pv.cmd(0x04, pv.S1, 2)
+        c.rx.append((hb, 1_850_000) if with_times else hb)
+        c.now_us = 2_300_000  # the bench was busy 0.3 s past the lease
+        c.poll()
+        c.poll()
+        assert not c.rx
+        if with_times:
+            assert c.status()[1:] == (ErrorCode.NONE, 1, pv.S1)  # renewed at 1.85 s: to 2.85 s
+        else:
+            assert c.status()[1:] == (ErrorCode.LEASE_EXPIRED, 1, 0)
