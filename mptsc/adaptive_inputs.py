@@ -32,7 +32,6 @@ from numba import njit
 
 from mptsc.checks import finite_scalar
 
-
 #: the packed pattern of a fixed (not adaptive) input set
 FIXED_SET = np.zeros(5)
 

@@ -70,7 +70,7 @@ class FrictionConfig(_Strict):
     )
 
     @model_validator(mode="after")
-    def _static_ge_coulomb(self) -> "FrictionConfig":
+    def _static_ge_coulomb(self) -> FrictionConfig:
         if self.static_N < self.coulomb_N:
             raise PlantModelError("static_N must be >= coulomb_N")
         return self
@@ -121,7 +121,7 @@ class CurrentControllerConfig(_Strict):
     ki_V_per_As: float = Field(ge=0.0, description="integral gain [V/(A s)]")
 
     @model_validator(mode="after")
-    def _ordered(self) -> "CurrentControllerConfig":
+    def _ordered(self) -> CurrentControllerConfig:
         if self.current_at_u_plus100_A <= self.current_at_u_minus100_A:
             raise PlantModelError("current_at_u_plus100_A must be > current_at_u_minus100_A")
         return self
@@ -160,7 +160,7 @@ class ValveConfig(_Strict):
     simulation: SimulationConfig
 
     @model_validator(mode="after")
-    def _sensor_covers_stops(self) -> "ValveConfig":
+    def _sensor_covers_stops(self) -> ValveConfig:
         g = self.geometry
         if self.sensor.adc_range_percent < max(-g.end_stop_negative_percent, g.end_stop_positive_percent):
             raise PlantModelError("sensor.adc_range_percent must cover both end stops")

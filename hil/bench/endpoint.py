@@ -455,7 +455,7 @@ class BenchEndpoint:
                 return  # the loop waits (reading frames) until wall time catches up
         try:
             res = self.engine.advance(self.slice_s)
-        except Exception as exc:  # noqa: BLE001 - any engine failure is the bench's FAULT
+        except Exception as exc:  # any engine failure is the bench's FAULT
             self._send(self._fault(f"engine: {type(exc).__name__}: {exc}"))
             return
         self._run_sim_s += res.sim_s
@@ -498,7 +498,7 @@ class BenchEndpoint:
             self.exception = exc
             raise
 
-    def start(self) -> "BenchEndpoint":
+    def start(self) -> BenchEndpoint:
         """Serve in a daemon thread."""
         self._thread = threading.Thread(target=self._serve_quiet, name="bench-endpoint", daemon=True)
         self._thread.start()
@@ -507,7 +507,7 @@ class BenchEndpoint:
     def _serve_quiet(self) -> None:
         try:
             self.serve()
-        except BaseException:  # noqa: BLE001 - kept in self.exception
+        except BaseException:  # kept in self.exception
             pass
 
     def stop(self) -> None:
@@ -518,7 +518,7 @@ class BenchEndpoint:
         if self.exception is not None:
             raise self.exception
 
-    def __enter__(self) -> "BenchEndpoint":
+    def __enter__(self) -> BenchEndpoint:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

@@ -56,7 +56,7 @@ class BenchEntry(StrictModel):
     bus_kwargs: dict[str, Any] = Field(default_factory=dict)
 
     @model_validator(mode="after")
-    def _base(self) -> "BenchEntry":
+    def _base(self) -> BenchEntry:
         if self.base_id % ID_SPAN:
             raise ValueError(f"base_id must be a multiple of 0x{ID_SPAN:X}, got 0x{self.base_id:X}")
         both = set(self.bus_kwargs) & {"interface", "channel", "bitrate", "context", "can_filters"}
@@ -122,7 +122,7 @@ class HilConfig(StrictModel):
         return (v,) if isinstance(v, str) else tuple(v)
 
     @model_validator(mode="after")
-    def _unique(self) -> "HilConfig":
+    def _unique(self) -> HilConfig:
         names = [b.name for b in self.benches]
         if len(set(names)) != len(names):
             raise ValueError("benches: names must be unique")

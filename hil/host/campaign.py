@@ -62,12 +62,12 @@ class Campaign:
     hil: HilConfig
 
     @classmethod
-    def load(cls, path: str | Path) -> "Campaign":
+    def load(cls, path: str | Path) -> Campaign:
         """Read and validate a campaign file (ValueError naming the field)."""
         return cls(*load_campaign(path))
 
     @classmethod
-    def from_parts(cls, tuning_cfg: TuneConfig, hil_table: dict) -> "Campaign":
+    def from_parts(cls, tuning_cfg: TuneConfig, hil_table: dict) -> Campaign:
         """From a validated tuning config and the raw ``[hil]`` table (ConfigError naming
         ``hil.<field>``)."""
         return cls(tuning_cfg, parse_hil_table(hil_table))

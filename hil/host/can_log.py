@@ -164,7 +164,7 @@ class FrameLogger:
               if (m := re.fullmatch(re.escape(stem) + r"-(\d+)\.(?:blf|asc|mf4)", p.name))]
         return 1 + max(ns, default=0)
 
-    def start(self) -> "FrameLogger":
+    def start(self) -> FrameLogger:
         """Write the DBCs, open the listener buses and start writing."""
         dbc_of_bus = self._write_dbcs()
         for cfg in self.configs:
@@ -208,7 +208,7 @@ class FrameLogger:
             bus.shutdown()
         self._parts = []
 
-    def __enter__(self) -> "FrameLogger":
+    def __enter__(self) -> FrameLogger:
         return self.start()
 
     def __exit__(self, *exc: object) -> None:

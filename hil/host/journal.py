@@ -24,7 +24,7 @@ import json
 import sqlite3
 import time
 from dataclasses import dataclass
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -145,7 +145,7 @@ class Journal:
         if row is not None:
             cand, scen, att, bench, params, started = row
             meta.update(candidate_id=cand, scenario_index=str(scen), attempt=str(att), bench=bench, params=params)
-            start = datetime.fromtimestamp(started, tz=timezone.utc)
+            start = datetime.fromtimestamp(started, tz=UTC)
         write_measurement(path, {k: np.asarray(channels[k]) for k in VALVE_UNITS}, dt, units=VALVE_UNITS,
                           metadata=meta,
                           title=f"MPTSC bench measurement {exp_id}", start_time=start)

@@ -51,7 +51,7 @@ def scan(bus: can.BusABC, listen_s: float = 0.5) -> list[BenchSeen]:
         codec = Codec(base)
         try:
             fr = codec.decode(msg)
-        except Exception:  # noqa: BLE001 - not a bench frame after all
+        except Exception:  # not a bench frame after all
             continue
         b = seen.setdefault(base, BenchSeen(base))
         if fr.offset is Offset.BENCH_HEARTBEAT:

@@ -146,7 +146,7 @@ class UploadServer:
         except BaseException as exc:  # reported by __exit__
             self.exception = exc
 
-    def __enter__(self) -> "UploadServer":
+    def __enter__(self) -> UploadServer:
         self._thread.start()
         return self
 

@@ -40,7 +40,7 @@ class BenchParams:
     scenario_id: int
 
     @classmethod
-    def from_params(cls, params: Mapping[str, float], scenario_id: int) -> "BenchParams":
+    def from_params(cls, params: Mapping[str, float], scenario_id: int) -> BenchParams:
         """From a parameter dict keyed by :data:`mptsc.parameters.MPTSC_PARAMETERS`.
 
         Raises:
@@ -63,7 +63,7 @@ class BenchParams:
         if not isinstance(self.scenario_id, int) or not 0 <= self.scenario_id <= 0xFFFFFFFF:
             raise ValueError(f"scenario_id: must be a uint32, got {self.scenario_id!r}")
 
-    def as_float32(self) -> "BenchParams":
+    def as_float32(self) -> BenchParams:
         """Copy rounded to float32, i.e. exactly what the bench receives."""
         return BenchParams(
             _f32(self.q11), _f32(self.q22), _f32(self.zeta), _f32(self.lam), _f32(self.t_p),

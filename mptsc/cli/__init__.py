@@ -200,7 +200,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("error: interrupted", file=sys.stderr)
         return 130
-    except Exception as exc:  # noqa: BLE001 - the CLI's one place that turns errors into a line
+    except Exception as exc:  # the CLI's one place that turns errors into a line
         if args.debug:
             raise
         print(f"error: {exc}", file=sys.stderr)

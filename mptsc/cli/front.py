@@ -236,7 +236,7 @@ def _report(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     try:
-        import optuna  # noqa: F401 - an optional extra: only this command needs it
+        import optuna  # an optional extra: only this command needs it
     except ImportError:
         raise ValueError("front export --optuna needs Optuna: pip install 'mptsc[optuna]'") from None
     from tuning.front.optuna_export import export_optuna

@@ -48,7 +48,7 @@ class LinearModelConfig(StrictModel):
     provenance: str = Field(default="", description="where the data and the fit came from")
 
     @model_validator(mode="after")
-    def _stable(self) -> "LinearModelConfig":
+    def _stable(self) -> LinearModelConfig:
         if self.b0 == 0.0:
             raise PlantModelError("b0 must be non-zero")
         if not self.a2 * self.a1 > self.a0:

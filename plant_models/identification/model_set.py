@@ -58,7 +58,7 @@ class ModelSet(StrictModel):
     static_map: StaticMapConfig | None = None
 
     @model_validator(mode="after")
-    def _consistent(self) -> "ModelSet":
+    def _consistent(self) -> ModelSet:
         t = self.schedule.thresholds_percent
         if len(t) != len(self.models) - 1:
             raise PlantModelError(f"schedule.thresholds_percent: needs {len(self.models) - 1} values "

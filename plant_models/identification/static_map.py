@@ -33,7 +33,7 @@ class StaticMapConfig(StrictModel):
     provenance: str = ""
 
     @model_validator(mode="after")
-    def _grid(self) -> "StaticMapConfig":
+    def _grid(self) -> StaticMapConfig:
         if len(self.x_percent) != len(self.u_percent):
             raise PlantModelError("static_map: x_percent and u_percent need the same length")
         if any(b <= a for a, b in zip(self.x_percent, self.x_percent[1:])):

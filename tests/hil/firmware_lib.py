@@ -7,7 +7,7 @@ import ctypes as C
 import os
 import subprocess
 import sys
-from functools import lru_cache
+from functools import cache
 from pathlib import Path
 
 import can
@@ -60,7 +60,7 @@ class Hal(C.Structure):
     ]
 
 
-@lru_cache(maxsize=None)
+@cache
 def load(build: str, step: str = "double", config: Path = DEFAULT_CONFIG) -> C.CDLL:
     """The shared library of build ``build`` (built once per session)."""
     lib = C.CDLL(str(make(build, "shared", step=step, config=config) / "libmptsc-bench.so"))

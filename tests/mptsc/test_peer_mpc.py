@@ -10,7 +10,7 @@ from plant_models.linear_benchmark import benchmark_plant, euler_step_matrices
 
 pytest.importorskip("osqp")
 
-from mptsc.peer_mpc import SLACK_LINEAR, SLACK_QUADRATIC, OsqpMpc  # noqa: E402
+from mptsc.peer_mpc import SLACK_LINEAR, SLACK_QUADRATIC, OsqpMpc
 
 X_MAX = np.array([np.inf, 0.6, 3.0, np.inf])
 Q = np.array([1.0, 0.0, 0.0, 0.0])

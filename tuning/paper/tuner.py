@@ -198,7 +198,7 @@ def tune(n_inputs: int, seed: int = 1, pop_size: int = 48, n_gen: int = 40,
             super().__init__(n_var=lower.size, n_obj=1, n_ieq_constr=1 if constrained else 0,
                              xl=lower, xu=upper)
 
-        def _evaluate(self, X, out, *args, **kwargs):  # noqa: N803 - pymoo's name
+        def _evaluate(self, X, out, *args, **kwargs):  # pymoo's name
             fits, violation = evaluate_population(X, n_inputs, x1_lqr, x_max, parallel)
             count[0] += X.shape[0]
             out["F"] = np.where(np.isfinite(fits), -fits, 1e9)

@@ -51,7 +51,7 @@ class DecisionVariable(StrictModel):
     log: bool = False
 
     @model_validator(mode="after")
-    def _order(self) -> "DecisionVariable":
+    def _order(self) -> DecisionVariable:
         if self.lower >= self.upper:
             raise ValueError(f"lower must be < upper (got {self.lower} >= {self.upper})")
         if self.log and self.lower <= 0:
@@ -70,7 +70,7 @@ class AlgorithmConfig(StrictModel):
     mutation_eta: float = Field(default=20.0, gt=0.0)
 
     @model_validator(mode="after")
-    def _termination(self) -> "AlgorithmConfig":
+    def _termination(self) -> AlgorithmConfig:
         if self.n_gen is None and self.n_evals is None:
             raise ValueError("n_gen or n_evals must be set")
         return self
@@ -115,7 +115,7 @@ class TuneConfig(SimConfig):
     robustness: RobustnessConfig = Field(default_factory=RobustnessConfig)
 
     @model_validator(mode="after")
-    def _consistent(self) -> "TuneConfig":
+    def _consistent(self) -> TuneConfig:
         wanted = DECISION_NAMES[self.controller.kind]
         have = tuple(self.decision)
         unknown = [n for n in have if n not in wanted]

@@ -17,7 +17,7 @@ import io
 import logging
 import math
 import os
-from typing import Callable, Sequence
+from collections.abc import Callable, Sequence
 
 import numpy as np
 
@@ -173,7 +173,7 @@ def start_ray(workers: int, address: str = "", quiet: bool = True,
         with _quiet_fds() if quiet else contextlib.nullcontext():
             ray.init(address="local", _node_ip_address="127.0.0.1", num_cpus=workers, include_dashboard=False,
                      **kwargs)
-    except Exception as exc:  # noqa: BLE001 - ray raises a bare Exception for a node that did not start
+    except Exception as exc:  # ray raises a bare Exception for a node that did not start
         if "timed out during startup" not in str(exc):
             raise
         raise InfrastructureError(ray_start_timeout_message(str(exc))) from exc

@@ -110,7 +110,7 @@ class ControllerConfig(StrictModel):
         return v
 
     @model_validator(mode="after")
-    def _ranges(self) -> "ControllerConfig":
+    def _ranges(self) -> ControllerConfig:
         if self.u_min >= self.u_max:
             raise ValueError("u_min must be < u_max")
         if self.v_min >= self.v_max:
@@ -164,7 +164,7 @@ class Scenario(StrictModel):
     seed: int = Field(default=0, ge=0)
 
     @model_validator(mode="after")
-    def _step(self) -> "Scenario":
+    def _step(self) -> Scenario:
         if self.start == self.target:
             raise ValueError("start must differ from target (a step)")
         return self
@@ -206,7 +206,7 @@ class SimConfig(StrictModel):
     constraints: ConstraintsConfig = Field(default_factory=ConstraintsConfig)
 
     @model_validator(mode="after")
-    def _sim_consistent(self) -> "SimConfig":
+    def _sim_consistent(self) -> SimConfig:
         if self.observer.disturbance and not self.controller.input_rate:
             raise ValueError("observer.disturbance: needs controller.input_rate = true")
         if not self.observer.enabled and self.plant.kind == "valve":

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import xml.etree.ElementTree as ET
 from collections.abc import Mapping
-from datetime import datetime, timezone
+from datetime import UTC, datetime
 from pathlib import Path
 
 import numpy as np
@@ -87,7 +87,7 @@ def write_measurement(path: str | Path, channels: Mapping[str, np.ndarray], dt: 
     am = _asammdf()
     t = np.arange(n, dtype=np.float64) * dt
     mdf = am.MDF(version=MDF_VERSION)
-    mdf.header.start_time = start_time or datetime(1980, 1, 1, tzinfo=timezone.utc)
+    mdf.header.start_time = start_time or datetime(1980, 1, 1, tzinfo=UTC)
     mdf.header.comment = _header_xml(dict(metadata or {}), title)
     sigs = [am.Signal(samples=arrays[c], timestamps=t, name=c, unit=units[c], comment=DESCRIPTIONS[c])
             for c in CHANNELS]

@@ -40,7 +40,7 @@ class MetricSettings:
     tail_fraction: float = 0.2
 
     @classmethod
-    def from_config(cls, m: MetricsConfig) -> "MetricSettings":
+    def from_config(cls, m: MetricsConfig) -> MetricSettings:
         return cls(m.settling_band_step_pct, m.settling_band_stroke_pct, m.stroke, m.tail_fraction)
 
 

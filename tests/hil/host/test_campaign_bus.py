@@ -130,7 +130,7 @@ class Flood:
             if m is not None and (m.is_extended_id or not 0x120 <= m.arbitration_id < 0x140):
                 self.heard += 1
 
-    def __enter__(self) -> "Flood":
+    def __enter__(self) -> Flood:
         for t in self._threads:
             t.start()
         return self

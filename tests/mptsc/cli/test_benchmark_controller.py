@@ -8,8 +8,8 @@ import pytest
 
 pytest.importorskip("osqp")
 
-from mptsc.cli import main  # noqa: E402
-from mptsc.cli.benchmark.controller import PEER_CONSTRAINTS, PEER_FORMULATIONS  # noqa: E402
+from mptsc.cli import main
+from mptsc.cli.benchmark.controller import PEER_CONSTRAINTS, PEER_FORMULATIONS
 
 
 @pytest.mark.slow

@@ -12,7 +12,7 @@ from tests.tuning.tune_helpers import REPO, mptsc
 
 asammdf = pytest.importorskip("asammdf")
 
-from tuning.sim.measurement_mf4 import (  # noqa: E402
+from tuning.sim.measurement_mf4 import (
     CHANNELS,
     VALVE_UNITS,
     read_measurement,
