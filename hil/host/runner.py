@@ -42,7 +42,7 @@ from hil.protocol.codec import Outcome
 from hil.protocol.params import BenchParams
 from tuning.errors import InfrastructureError
 
-log = logging.getLogger(__name__)
+log = logging.getLogger(f"mptsc.{__name__}")
 
 
 @dataclass(frozen=True)
