@@ -36,11 +36,12 @@ def _bounds(name: str, value: object, p: int, fill: float) -> np.ndarray:
     if value is None:
         return np.full(p, fill)
     try:
-        array = np.array(value, dtype=np.float64).reshape(-1)
+        given = np.array(value, dtype=np.float64)
     except (TypeError, ValueError):
         raise ValueError(f"{name}: not a numeric array") from None
+    array = given.reshape(-1)
     if array.shape != (p,):
-        raise ValueError(f"{name}: expected shape ({p},), got {np.shape(value)}")
+        raise ValueError(f"{name}: expected shape ({p},), got {given.shape}")
     if np.any(np.isnan(array)):
         raise ValueError(f"{name}: contains NaN (use ±inf for an unbounded state)")
     return array

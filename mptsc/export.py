@@ -29,7 +29,7 @@ A single :class:`ControllerTables` is a set of one (leading model axis of length
 from __future__ import annotations
 
 import json
-from collections.abc import Mapping
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -311,7 +311,8 @@ def float32_choices(tables: ControllerTables | ScheduledTables, states: np.ndarr
 
 
 def choice_mismatch_rate(
-    tables: ControllerTables, choose64, states: np.ndarray, targets: np.ndarray
+    tables: ControllerTables, choose64: Callable[[np.ndarray, np.ndarray], int], states: np.ndarray,
+    targets: np.ndarray,
 ) -> float:
     """Share of samples where float32 and float64 choices differ; ``choose64(x, x_f) -> index``,
     ``states`` and ``targets`` of shape (n, p)."""
@@ -325,7 +326,7 @@ def choice_mismatch_rate(
     return mismatches / states.shape[0]
 
 
-def _c_float(value: float) -> str:
+def _c_float(value: float | np.floating) -> str:
     if np.isposinf(value):
         return "INFINITY"
     if np.isneginf(value):

@@ -19,7 +19,7 @@ def default_observer_poles(
     model = np.linalg.eigvals(A).astype(complex)
     magnitudes = np.abs(model)
     floor = float(np.min(magnitudes[magnitudes > 0], initial=1.0 / (100.0 * dt)))
-    poles = []
+    poles: list[complex] = []
     for s in model:
         omega = speed * max(abs(s), floor)
         damping = max(-s.real / abs(s) if abs(s) > 0 else 1.0, min_damping)

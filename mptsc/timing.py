@@ -68,11 +68,12 @@ def in_loop_step_seconds(
     return float(np.median(samples))
 
 
-def call_seconds(step, states: np.ndarray, targets: np.ndarray, min_seconds: float = 0.3) -> float:
+def call_seconds(step: Callable[[np.ndarray, np.ndarray], object], states: np.ndarray, targets: np.ndarray,
+                 min_seconds: float = 0.3) -> float:
     """Median seconds per Python call of ``step(x, x_f)`` over the recorded states."""
     n = states.shape[0]
     rows = [(states[k].copy(), targets[k].copy()) for k in range(n)]
-    samples = []
+    samples: list[float] = []
     deadline = time.perf_counter() + min_seconds
     while time.perf_counter() < deadline or len(samples) < 3:
         start = time.perf_counter()

@@ -19,6 +19,9 @@ its own.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import cast
+
 import numpy as np
 from numba import njit
 from numba.np.unsafe.ndarray import to_fixed_tuple
@@ -28,13 +31,16 @@ from plant_models.valve_params import N_ODE, N_PARAMS, P_DT, P_SUBSTEPS, S_SAFE
 
 __all__ = ["valve_step_lanes", "valve_lane_workspace"]
 
+# the intrinsic itself, as jitted code calls it (numba's stub types the raw (typingctx, array, length) -> Never)
+_fixed_tuple = cast("Callable[[np.ndarray, int], tuple[float, ...]]", to_fixed_tuple)
+
 
 @njit(cache=True, error_model="numpy")
 def _rk4_lanes(params, z, u, safe, n_sub, h):  # pragma: no cover - compiled
     """``n_sub`` RK4 steps of ``h`` s on every lane of z (N_ODE, L) in place; u, safe (L,):
     :func:`plant_models.valve._rk4_substep` per lane, lane innermost. The parameters go in as
     a tuple, so their loads leave the lane loop."""
-    p = to_fixed_tuple(params, N_PARAMS)
+    p = _fixed_tuple(params, N_PARAMS)
     n_l = z.shape[1]
     inv = _reciprocals(p)
     r0, r1, r2, r3, r4, r5, r6 = z[0], z[1], z[2], z[3], z[4], z[5], z[6]

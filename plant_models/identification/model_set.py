@@ -26,6 +26,7 @@ rest at the same position). A single-model file (:class:`LinearModelConfig`) is 
 
 from __future__ import annotations
 
+from collections.abc import Iterable
 from pathlib import Path
 from typing import Literal
 
@@ -71,7 +72,7 @@ class ModelSet(StrictModel):
         return self
 
 
-def scheduled_model(thresholds_percent, x_ref: float, x1_hat: float) -> int:
+def scheduled_model(thresholds_percent: Iterable[float], x_ref: float, x1_hat: float) -> int:
     """Index of the model that serves a sample: the number of thresholds [% stroke] that
     ``|x_ref - x1_hat|`` reaches (plain Python; the compiled loops inline the same rule)."""
     e = abs(x_ref - x1_hat)

@@ -31,13 +31,13 @@ def identify_static_map(trace: dict[str, Any] | str | Path | None = None, *, val
                         seed: int = 1) -> StaticMapConfig:
     """The holding-input map from a recording at rest (*trace*), or recorded on the simulated
     *valve* as a staircase over *x_grid* at *pressure_bar* (default the valve file's)."""
-    if (trace is None) == (valve is None):
-        raise ValueError("identify_static_map: give either trace or valve")
-    if trace is None:
+    if trace is None and valve is not None:
         trace = record_static_map_trace(valve, x_grid, pressure_bar=pressure_bar, seed=seed)
         where = f"simulated valve {Path(valve).name}, staircase under the reference PI loop, seed {seed}"
-    else:
+    elif trace is not None and valve is None:
         where = f"trace {Path(trace).name}" if isinstance(trace, (str, Path)) else "trace"
+    else:
+        raise ValueError("identify_static_map: give either trace or valve")
     x, u = static_map_from_trace(trace, x_grid)
     return StaticMapConfig(x_percent=[float(v) for v in x], u_percent=[float(v) for v in u],
                            pressure_bar=pressure_bar, provenance=f"{where}; rest windows averaged per position")
@@ -64,13 +64,13 @@ def identify_model_set(
     Returns:
         (the model set, {area: fit report without ``x1_hat``}).
     """
-    if (traces is None) == (valve is None):
-        raise ValueError("identify_model_set: give either traces or valve")
-    if traces is None:
+    if traces is None and valve is not None:
         traces = {a: record_identification_trace(valve, a, seed, pressure_bar=pressure_bar) for a in areas}
         where = f"simulated valve {Path(valve).name}, reference PI loop, seed {seed}"
-    else:
+    elif traces is not None and valve is None:
         where = "recorded traces"
+    else:
+        raise ValueError("identify_model_set: give either traces or valve")
     models, reports = [], {}
     for area, trace in traces.items():
         src = f" ({Path(trace).name})" if isinstance(trace, (str, Path)) else ""

@@ -111,7 +111,7 @@ def load_trace(trace: dict[str, Any] | str | Path) -> dict[str, np.ndarray]:
                 data = {k: z[k] for k in z.files}
         elif p.suffix == ".csv":
             arr = np.genfromtxt(p, delimiter=",", names=True)
-            data = {k: arr[k] for k in arr.dtype.names}
+            data = {k: arr[k] for k in arr.dtype.names or ()}
         else:
             raise PlantModelError(f"trace: unsupported file type {p.suffix!r} (use .npz or .csv)")
     elif isinstance(trace, dict):
