@@ -31,6 +31,7 @@ import threading
 import time
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import Unpack
 
 import can
 
@@ -64,7 +65,7 @@ from hil.protocol.link import send_all
 from hil.protocol.params import BenchParams
 from hil.protocol.record import BYTES_PER_SAMPLE
 from hil.protocol.session import new_session_id
-from hil.protocol.upload import UploadReceiver
+from hil.protocol.upload import UploadOptions, UploadReceiver, UploadStats
 
 _F32 = struct.Struct("<f")
 #: socketcan error class bit "bus off" in an error frame's id (linux/can/error.h CAN_ERR_BUSOFF)
@@ -172,7 +173,7 @@ class BenchClient:
         self.heartbeats = 0
         self.boot_at_take: int | None = None
         self._rx: UploadReceiver | None = None
-        self.upload_stats = None
+        self.upload_stats: UploadStats | None = None
 
     # ------------------------------------------------------------------ session and keep-alive
     @property
@@ -558,13 +559,14 @@ class BenchClient:
                 return ResultInfo(Outcome(key[0]), Limit(key[1]), key[2])
         return None
 
-    def fetch(self, total_timeout_s: float = 30.0, **rx_kwargs: object) -> tuple[bytes, int, ResultInfo]:
+    def fetch(self, total_timeout_s: float = 30.0,
+              **rx_kwargs: Unpack[UploadOptions]) -> tuple[bytes, int, ResultInfo]:
         """Fetch and verify the record; returns (record bytes, n_samples, confirmed RESULT).
 
         Raises:
             UploadError: the upload failed its checks; BenchTimeout, BenchReset.
         """
-        rx = UploadReceiver(self.codec, self.session_id, **rx_kwargs)  # type: ignore[arg-type]
+        rx = UploadReceiver(self.codec, self.session_id, **rx_kwargs)
         self._rx = rx
         deadline = self.clock() + total_timeout_s
         try:

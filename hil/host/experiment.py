@@ -24,6 +24,7 @@ from hil.host.client import BenchClient
 from hil.protocol.codec import ErrorCode, Limit, Outcome
 from hil.protocol.params import BenchParams
 from hil.protocol.record import SAMPLE_RATE_HZ, decode_record
+from hil.protocol.upload import UploadOptions
 
 #: START refusals that mean "parameters not (all) there": rewrite them, bounded
 _REWRITE_CODES = (ErrorCode.PARAMS_INCOMPLETE, ErrorCode.DIGEST_MISMATCH)
@@ -52,7 +53,7 @@ class Measurement:
 
 def run_experiment(
     client: BenchClient, params: BenchParams, expected_samples: int, *, result_timeout_s: float,
-    upload_timeout_s: float = 60.0, max_rewrites: int = 3, upload_kwargs: dict | None = None,
+    upload_timeout_s: float = 60.0, max_rewrites: int = 3, upload_kwargs: UploadOptions | None = None,
 ) -> Measurement:
     """Run one experiment on a bench *client* holds (TAKE done).
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import zlib
 from dataclasses import dataclass, field
 from enum import Enum
+from typing import TypedDict
 
 import can
 
@@ -126,6 +127,15 @@ class UploadStats:
     attempts: dict[int, int] = field(default_factory=dict)
 
 
+class UploadOptions(TypedDict, total=False):
+    """The keyword options of :class:`UploadReceiver`, passed on as ``**options``."""
+
+    window_blocks: int
+    timeout_s: float
+    max_attempts: int
+    max_record_restarts: int
+
+
 class UploadReceiver:
     """Host side of an upload (pure: feed frames, call :meth:`poll` with the time).
 
@@ -228,7 +238,7 @@ class UploadReceiver:
             return self._finish(now)
         base = missing[0]
         mask = 0
-        chosen = []
+        chosen: list[int] = []
         for b in missing:
             if b - base >= MAX_MASK_BLOCKS or len(chosen) >= self.window_blocks:
                 break

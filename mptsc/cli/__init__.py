@@ -22,6 +22,7 @@ import re
 import sys
 import warnings
 from collections.abc import Iterator, Sequence
+from typing import Protocol, TextIO
 
 __all__ = ["EXIT_CODES", "CliError", "build_parser", "iter_parsers", "main", "plain_text"]
 
@@ -134,11 +135,11 @@ class _StderrHandler(logging.StreamHandler):
         super().__init__(sys.stderr)
 
     @property
-    def stream(self):  # type: ignore[override]
+    def stream(self) -> TextIO:
         return sys.stderr
 
     @stream.setter
-    def stream(self, value) -> None:  # StreamHandler.__init__ assigns it
+    def stream(self, value: TextIO) -> None:  # StreamHandler.__init__ assigns it
         pass
 
 
@@ -169,11 +170,19 @@ def logging_to_stderr(verbose: int, level: str | None) -> Iterator[None]:
 _SINGLE_THREADED_BLAS = ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS")
 
 
-def _one_line_warnings(show):
+class _ShowWarning(Protocol):
+    """The signature of ``warnings.showwarning``."""
+
+    def __call__(self, message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                 file: TextIO | None = None, line: str | None = None) -> None: ...
+
+
+def _one_line_warnings(show: _ShowWarning) -> _ShowWarning:
     """A ``warnings.showwarning`` that prints our own warnings as one ``warning: ...`` line on
     stderr (like errors) and hands the others to *show* (Python's)."""
 
-    def showwarning(message, category, filename, lineno, file=None, line=None) -> None:
+    def showwarning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                    file: TextIO | None = None, line: str | None = None) -> None:
         if category.__module__.split(".")[0] in ("mptsc", "plant_models", "tuning", "hil"):
             print(f"warning: {message}", file=sys.stderr if file is None else file)
         else:

@@ -9,6 +9,10 @@ import argparse
 import json
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tuning.front.run_reader import RunReader
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -75,7 +79,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     export.set_defaults(func=_export)
 
 
-def _reader(path: str):
+def _reader(path: str) -> RunReader:
     from tuning.front.run_reader import RunReader
 
     return RunReader(path)
@@ -106,7 +110,8 @@ def _show(args: argparse.Namespace) -> int:
         cells = [row[n] if isinstance(row[n], str) else f"{row[n]:.4g}" for n in names if n in row]
         cells.append("*" if row.get("knee") else "")
         if robust:
-            cells.append({True: "yes", False: "no"}.get(row.get("robust_feasible"), "-"))
+            feasible = row.get("robust_feasible")
+            cells.append("-" if feasible is None else "yes" if feasible else "no")
         table.add_row(*cells)
     console = Console(width=None if sys.stdout.isatty() else 200)
     console.print(table)
@@ -194,7 +199,7 @@ def _unseen(args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from tuning.front.verify import verify_candidate
+    from tuning.front.verify import ScenarioEvaluator, verify_candidate
     from tuning.search.config import load_config
     from tuning.search.evaluator import SimulationEvaluator
 
@@ -203,6 +208,7 @@ def _verify(args: argparse.Namespace) -> int:
     index = archive.index_of(args.candidate_id)
     cfg = load_config(reader.path / "config.toml")
     params = {n: float(v) for n, v in zip(archive.var_names, archive.P[index])}
+    evaluator: ScenarioEvaluator
     if args.bench:
         from hil.host.campaign import (
             make_evaluator,  # the CLI is the one place that may import hil

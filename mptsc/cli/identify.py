@@ -46,7 +46,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     import plant_models.identification as ident
@@ -69,7 +69,7 @@ def run(args) -> int:
     return 0
 
 
-def _run_set(args) -> int:
+def _run_set(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from plant_models.identification.model_file import load_linear_model

@@ -10,6 +10,7 @@ from __future__ import annotations
 import argparse
 import json
 import shlex
+from typing import Any
 
 from mptsc.cli import CliError
 
@@ -39,17 +40,17 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.set_defaults(func=run)
 
 
-def _table(records: list[dict[str, object]]) -> str:
+def _table(records: list[dict[str, Any]]) -> str:
     head = (f"{'scenario':<14}{'n_u':>5}{'fit %':>10}{'max|u|':>9}{'max|x2|':>9}{'max|x3|':>9}"
             "  params")
     lines = [head]
     for rec in records:
         p = rec["params"]
-        text = (f"q={['%.4g' % v for v in p['q']]} r={p['r']:.4g} t_p={p['t_p']:g} "  # type: ignore[index]
-                f"n_p={p['n_points']} sub={p['substeps']} zeta={p['zeta']:.4g} "  # type: ignore[index]
-                f"lam={p['lam']:.4g}")  # type: ignore[index]
-        if p.get("input_set") == "adaptive":  # type: ignore[union-attr]
-            text += f" adaptive(n_fine={p['n_fine']}, step={p['fine_step']:.4g})"  # type: ignore[index]
+        text = (f"q={[format(v, '.4g') for v in p['q']]} r={p['r']:.4g} t_p={p['t_p']:g} "
+                f"n_p={p['n_points']} sub={p['substeps']} zeta={p['zeta']:.4g} "
+                f"lam={p['lam']:.4g}")
+        if p.get("input_set") == "adaptive":
+            text += f" adaptive(n_fine={p['n_fine']}, step={p['fine_step']:.4g})"
         lines.append(f"{rec['scenario']:<14}{rec['n_inputs']:>5}{rec['fit_pct']:>10.4f}"
                      f"{rec['max_abs_u_mptsc']:>9.1f}{rec['max_abs_x2']:>9.4f}"
                      f"{rec['max_abs_x3']:>9.4f}  {text}")

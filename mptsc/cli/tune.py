@@ -10,6 +10,10 @@ from __future__ import annotations
 import argparse
 import sys
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from tuning.search.config import TuneConfig
 
 DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "valve_sim.toml"
 
@@ -34,7 +38,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def plan_jobs(args) -> list[tuple[object, Path]]:
+def plan_jobs(args: argparse.Namespace) -> list[tuple[TuneConfig, Path]]:
     """(validated config, run directory) of every job; fails before anything is written."""
     from mptsc.config_io import parse_value
     from mptsc.errors import ConfigError
@@ -85,7 +89,7 @@ def plan_jobs(args) -> list[tuple[object, Path]]:
     return out
 
 
-def _campaign_config(args) -> str | None:
+def _campaign_config(args: argparse.Namespace) -> str | None:
     """The config path if this is a HIL campaign (a config with a [hil] table), else None."""
     from mptsc.config_io import read_toml
 
@@ -100,7 +104,7 @@ def _campaign_config(args) -> str | None:
     return args.configs[0]
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     import os
 
     campaign = _campaign_config(args)

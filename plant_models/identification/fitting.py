@@ -147,8 +147,8 @@ def identify_from_trace(
         nfev += res.nfev
         if best is None or res.cost < best.cost:
             best = res
-    s2, s1, s0, sb = np.exp(best.x)
     assert best is not None  # starts holds at least the three pole guesses
+    s2, s1, s0, sb = np.exp(best.x)
     a2, a1, a0, b0 = s2 / dt, s1 / dt**2, s0 / dt**3, sb / dt**3
     yhat = simulate_linear_model(a2, a1, a0, b0, dt, du) + y_op
     nrmse_est = nrmse_percent(y[:n_fit], yhat[:n_fit])

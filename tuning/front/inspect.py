@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -19,7 +20,7 @@ class FrontView:
     against the run's reference point, the robustness rows of front members by id."""
 
     run: str
-    rows: list[dict[str, object]]
+    rows: list[dict[str, Any]]
     knee_id: str | None
     hypervolume: float | None
     reference_point: list[float] | None
@@ -115,7 +116,8 @@ def compare_runs(reader_a: RunReader, reader_b: RunReader) -> Comparison:
         archive = reader.archive()
         fronts.append(archive.F[archive.front_indices()])
         refs.append(reader.reference_point())
-    reference = np.maximum(refs[0], refs[1]) if all(r is not None for r in refs) else None
+    ref_a, ref_b = refs
+    reference = np.maximum(ref_a, ref_b) if ref_a is not None and ref_b is not None else None
     name_a, name_b = reader_a.name, reader_b.name
     if name_a == name_b:  # same run name (or the same run twice): keep the two apart
         name_a, name_b = f"{name_a} (A)", f"{name_b} (B)"

@@ -14,6 +14,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -40,9 +41,9 @@ class Archive:
         """Indices of the feasible non-dominated evaluations (as front.csv holds them)."""
         return archive_front(self.F, self.G)
 
-    def row(self, index: int) -> dict[str, object]:
+    def row(self, index: int) -> dict[str, Any]:
         """One evaluation as a flat dict (id, variables, objectives, constraints, status)."""
-        out: dict[str, object] = {"id": self.ids[index]}
+        out: dict[str, Any] = {"id": self.ids[index]}
         out.update({n: float(v) for n, v in zip(self.var_names, self.P[index])})
         out.update({n: float(v) for n, v in zip(OBJECTIVE_NAMES, self.F[index])})
         out.update({f"g_{n}": float(v) for n, v in zip(self.constraint_names, self.G[index])})

@@ -10,6 +10,7 @@ compared (:func:`unseen_table`). ``mptsc front unseen RUN_A RUN_B`` prints it.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +33,7 @@ def unseen_steps(n: int = 20, seed: int = 2026, *, max_abs_percent: float = 90.0
     if n < 1:
         raise ValueError(f"n: must be >= 1, got {n}")
     rng = np.random.default_rng(seed)
-    out = []
+    out: list[Scenario] = []
     while len(out) < n:
         a, b = rng.uniform(-max_abs_percent, max_abs_percent, 2)
         if abs(b - a) < min_step_percent:
@@ -58,7 +59,7 @@ class StepResult:
     overshoot_pct: np.ndarray
     ok: np.ndarray
 
-    def summary(self) -> dict[str, float | str]:
+    def summary(self) -> dict[str, Any]:
         """Means (and the worst settling time) over the steps; times in ms."""
         return {"run": self.run, "knee": self.candidate_id,
                 "mean_rise_ms": float(np.mean(self.rise_s) * 1e3),
@@ -88,7 +89,7 @@ def knee_on_steps(reader: RunReader, steps: list[Scenario]) -> StepResult:
     return StepResult(reader.name, str(archive.ids[index]), r[:, 0], r[:, 1], r[:, 2], np.asarray(oks, bool))
 
 
-def unseen_table(a: StepResult, b: StepResult) -> dict[str, object]:
+def unseen_table(a: StepResult, b: StepResult) -> dict[str, Any]:
     """Both summaries and the issue-12 verdict for A against B: A's mean settling <= B's and
     A's mean overshoot <= B's + 1 point."""
     sa, sb = a.summary(), b.summary()

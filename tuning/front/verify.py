@@ -2,12 +2,22 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 
-from tuning.search.evaluator import Candidate, Evaluator
+from tuning.search.evaluator import Candidate, EvaluationResult
+from tuning.sim.config import Scenario
 from tuning.sim.metrics import OBJECTIVE_NAMES
+
+
+class ScenarioEvaluator(Protocol):
+    """What verify re-runs with: ``evaluate`` on given scenarios (the simulator's and the HIL evaluator)."""
+
+    def evaluate(self, candidates: Sequence[Candidate],
+                 scenarios: Sequence[Scenario] | None = None) -> EvaluationResult: ...
 
 
 @dataclass(frozen=True)
@@ -29,8 +39,8 @@ class Verification:
         ]
 
 
-def verify_candidate(evaluator: Evaluator, candidate_id: str, params: dict[str, float],
-                     tuned: np.ndarray, scenarios, repeats: int) -> Verification:
+def verify_candidate(evaluator: ScenarioEvaluator, candidate_id: str, params: dict[str, float],
+                     tuned: np.ndarray, scenarios: Sequence[Scenario], repeats: int) -> Verification:
     """Evaluate ``params`` ``repeats`` times as new experiments ``<id>-verify<k>`` (a new id
     means new sensor noise in simulation and a new recorded experiment on a bench)."""
     if repeats < 1:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import Any, TypedDict
 
 import numpy as np
 
@@ -52,7 +53,7 @@ class Evaluation:
     u_mptsc: np.ndarray
     inputs: np.ndarray
 
-    def record(self, trajectory_file: str, scenario: str) -> dict[str, object]:
+    def record(self, trajectory_file: str, scenario: str) -> dict[str, Any]:
         """JSON-ready summary (fit, params, LQR figures, peak |x2|, |x3|, |u|, CSV path)."""
         return {
             "scenario": scenario,
@@ -93,16 +94,16 @@ def write_csv(evaluation: Evaluation, path: str) -> None:
 def read_csv(path: str) -> dict[str, np.ndarray]:
     """Columns of a trajectory file by name, each of shape (N+1,)."""
     data = np.genfromtxt(path, delimiter=",", names=True)
-    return {name: np.asarray(data[name], dtype=np.float64) for name in data.dtype.names}
+    return {name: np.asarray(data[name], dtype=np.float64) for name in data.dtype.names or ()}
 
 
-def params_toml(entries: list[dict[str, object]], command: str) -> str:
+def params_toml(entries: list[dict[str, Any]], command: str) -> str:
     """TOML text of tuned entries (each with scenario, n_inputs, fit_pct, params, ...)."""
     runs = []
     for entry in entries:
         run = {key: entry[key] for key in ("scenario", "n_inputs", "fit_pct", "r_L", "lqr_max_abs_u",
                                            "max_abs_x2", "max_abs_x3")}
-        params = dict(entry["params"])  # type: ignore[call-overload]
+        params = dict(entry["params"])
         params["x_max"] = [math.inf if v is None else v for v in params["x_max"]]
         run["params"] = params
         runs.append(run)
@@ -110,23 +111,31 @@ def params_toml(entries: list[dict[str, object]], command: str) -> str:
                       "`mptsc paper --replay` recomputes them.")
 
 
-def read_params_toml(path: str) -> list[dict[str, object]]:
+class ShippedRun(TypedDict):
+    """One ``[[run]]`` of a params file, as :func:`read_params_toml` returns it."""
+
+    scenario: str
+    n_inputs: int
+    fit_pct: float
+    params: MptscParams
+
+
+def read_params_toml(path: str) -> list[ShippedRun]:
     """Entries of a params file written by :func:`params_toml` (params as :class:`MptscParams`)."""
     data = read_toml(path, what="--replay")
     runs = data.get("run")
     if not isinstance(runs, list) or not runs:
         raise ValueError(f"--replay: {path} has no [[run]] entries")
-    entries = []
+    entries: list[ShippedRun] = []
     for run in runs:
         raw = dict(run.get("params", {}))
         raw["x_max"] = [None if v == math.inf else v for v in raw.get("x_max", [math.inf] * 4)]
         try:
-            entry = {"scenario": str(run["scenario"]), "n_inputs": int(run["n_inputs"]),
-                     "fit_pct": float(run["fit_pct"])}
+            scenario, n_inputs, fit_pct = str(run["scenario"]), int(run["n_inputs"]), float(run["fit_pct"])
         except (KeyError, TypeError, ValueError):
             raise ValueError(f"--replay: {path}: a run lacks scenario, n_inputs or fit_pct") from None
-        entry["params"] = MptscParams.from_dict(raw)
-        entries.append(entry)
+        entries.append({"scenario": scenario, "n_inputs": n_inputs, "fit_pct": fit_pct,
+                        "params": MptscParams.from_dict(raw)})
     return entries
 
 
@@ -140,7 +149,7 @@ CONSTRAINED_INPUTS = 71
 class PaperStudy:
     """Everything ``mptsc paper`` produced: JSON records and the evaluations behind them."""
 
-    records: list[dict[str, object]]
+    records: list[dict[str, Any]]
     evaluations: list[Evaluation]
     constrained: Evaluation
     tuned: bool
@@ -175,16 +184,17 @@ def run_paper(n_inputs: list[int], out_dir: str, replay: str | None = None, seed
                         input_set=input_set).params, None
         for entry in shipped:
             if (entry["scenario"] == scenario and entry["n_inputs"] == n
-                    and entry["params"].input_set == input_set):  # type: ignore[union-attr]
-                return entry["params"], float(entry["fit_pct"])  # type: ignore[return-value]
+                    and entry["params"].input_set == input_set):
+                return entry["params"], float(entry["fit_pct"])
         raise ValueError(f"--replay: {replay} has no {scenario} run with {n} {input_set} inputs")
 
-    records: list[dict[str, object]] = []
+    records: list[dict[str, Any]] = []
     evaluations: list[Evaluation] = []
-    jobs = [("unconstrained", n, (math.inf,) * 4) for n in dict.fromkeys(n_inputs)]
+    jobs: list[tuple[str, int, tuple[float, float, float, float]]] = [
+        ("unconstrained", n, (math.inf,) * 4) for n in dict.fromkeys(n_inputs)]
     jobs.append(("constrained", CONSTRAINED_INPUTS, CONSTRAINED_X_MAX))
     for scenario, n, x_max in jobs:
-        params, shipped_fit = params_for(scenario, n, x_max)  # type: ignore[arg-type]
+        params, shipped_fit = params_for(scenario, n, x_max)
         evaluation = evaluate(params, n, lqr)
         suffix = "_adaptive" if input_set == "adaptive" else ""
         path = os.path.join(out_dir, f"trajectory_{scenario}_{n}{suffix}.csv")

@@ -13,7 +13,7 @@ from __future__ import annotations
 
 import hashlib
 import json
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any, Literal
 
@@ -161,7 +161,7 @@ def validate_config(data: dict[str, Any], base: Path | Sequence[Path] | None = N
     return cfg
 
 
-def load_config(path: str | Path, overrides: dict[str, object] | None = None) -> TuneConfig:
+def load_config(path: str | Path, overrides: Mapping[str, object] | None = None) -> TuneConfig:
     """Read and validate a config file; ``overrides`` maps dotted keys to values (``--sweep``).
 
     A ``[hil]`` table (a campaign config, :mod:`hil.config.campaign`) is not part of a tuning

@@ -49,6 +49,8 @@ def run(args: argparse.Namespace) -> int:
     default_config = Path(__file__).resolve().parents[3] / "configs" / "valve_sim.toml"
     if args.duration_ms <= 0 or args.duration_ms > 4900:
         raise ValueError("--duration-ms must be in (0, 4900]")
+    if args.repeat < 1:
+        raise ValueError("--repeat must be >= 1")
     channel = args.channel or (f"bench-{uuid.uuid4().hex[:8]}" if args.interface == "virtual" else None)
     if channel is None:
         raise ValueError("--channel is required with --interface " + args.interface)
@@ -83,6 +85,7 @@ def run(args: argparse.Namespace) -> int:
                 _, n, _ = cl.fetch(60.0, window_blocks=args.window)
                 dt = time.perf_counter() - t_up
                 st = cl.upload_stats
+                assert st is not None  # fetch() set it
                 cl.upload_done()
                 frames = st.data_frames + st.crc_frames
                 if best is None or dt < best[0]:
@@ -91,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
     finally:
         bench_bus.shutdown()
         host_bus.shutdown()
+    assert best is not None  # --repeat >= 1 (checked above)
     dt, frames, requests, n, timeouts = best
     info_frames = 2 + 2 * 2  # two UPLOAD_INFO requests answered with RESULT + UPLOAD_INFO
     ideal = (frames + requests + info_frames) * BITS_PER_FRAME / IDEAL_BITRATE

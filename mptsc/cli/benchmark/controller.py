@@ -10,6 +10,10 @@ import subprocess
 import sys
 import tempfile
 import time
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from mptsc.peer_mpc import Formulation, StateConstraints
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -30,8 +34,8 @@ def _startup_seconds(cache_dir: str, code: str) -> float:
     return time.perf_counter() - start
 
 
-PEER_FORMULATIONS = ("condensed", "sparse")
-PEER_CONSTRAINTS = ("input", "state_hard", "state_soft")
+PEER_FORMULATIONS: tuple[Formulation, ...] = ("condensed", "sparse")
+PEER_CONSTRAINTS: tuple[StateConstraints, ...] = ("input", "state_hard", "state_soft")
 
 
 def peer_key(formulation: str, constraints: str, horizon: int) -> str:

@@ -8,6 +8,11 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
+
+if TYPE_CHECKING:
+    from hil.config.emulator import EmulatorConfig
+    from tuning.search.config import TuneConfig
 
 FIRMWARE = Path(__file__).resolve().parents[3] / "hil" / "firmware"
 #: bits of a classic 11-bit frame with 8 data bytes (without stuff bits) at 1 Mbit/s
@@ -84,7 +89,7 @@ def run(args: argparse.Namespace) -> int:
     return 0
 
 
-def _upload(args: argparse.Namespace, ecfg, tcfg) -> None:
+def _upload(args: argparse.Namespace, ecfg: EmulatorConfig, tcfg: TuneConfig) -> None:
     from hil.protocol.bus import open_bus
 
     bus_config = {"interface": "socketcan", "channel": args.channel}
@@ -99,6 +104,7 @@ def _upload(args: argparse.Namespace, ecfg, tcfg) -> None:
 
     exe = _build("benchmark-vcan", "float", "all", args.config) / "mptsc-bench-c"
     proc = subprocess.Popen([str(exe), "--channel", args.channel], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout is not None  # stdout=PIPE
     proc.stdout.readline()
     bus = open_bus(bus_config, windows=[ecfg.base_id])
     try:

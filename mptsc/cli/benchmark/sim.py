@@ -25,6 +25,25 @@ from __future__ import annotations
 
 import argparse
 import time
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Protocol
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    import numpy as np
+
+    from tuning.search.config import TuneConfig
+    from tuning.search.evaluator import Candidate, SimulationEvaluator
+    from tuning.sim.closed_loop import LoopSetup
+
+
+class _Variant(Protocol):
+    """A Python version of the closed loop: its controller and its plant step."""
+
+    def controller(self, zc: np.ndarray, x_f: np.ndarray, /) -> float: ...
+
+    def plant(self, z: np.ndarray, u: float, /) -> np.ndarray: ...
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -36,7 +55,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
                         help="second MPTSC config timed in the same run (default: configs/valve_sim_paper.toml)")
 
 
-def _compiled_timers(cfg):
+def _compiled_timers(cfg: TuneConfig) -> tuple[Callable[[int], float], Callable[[int], float], int, LoopSetup]:
     """(one-candidate timer, ten-candidate timer, samples per evaluation) of *cfg*'s compiled
     loop at the midpoint of its decision ranges; each timer returns seconds per evaluation."""
     from tuning.search.evaluator import Candidate, SimulationEvaluator
@@ -50,13 +69,13 @@ def _compiled_timers(cfg):
     ten = [Candidate(f"b{i}", params) for i in range(10)]
     ev.evaluate(one)  # compile / load cache
 
-    def timer(cands):
+    def timer(cands: list[Candidate]) -> Callable[[int], float]:
         return lambda repeat: _seconds_per_eval(ev, cands, repeat)
 
     return timer(one), timer(ten), steps, ev.setup
 
 
-def _seconds_per_eval(evaluator, cands, repeat: int = 1) -> float:
+def _seconds_per_eval(evaluator: SimulationEvaluator, cands: list[Candidate], repeat: int = 1) -> float:
     """Wall seconds per candidate evaluation of ``evaluator.evaluate(cands)``, run *repeat* times."""
     t0 = time.perf_counter()
     for _ in range(repeat):
@@ -64,7 +83,7 @@ def _seconds_per_eval(evaluator, cands, repeat: int = 1) -> float:
     return (time.perf_counter() - t0) / (repeat * len(cands))
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     import os
 
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -126,7 +145,7 @@ def run(args) -> int:
     n_sub = int(plant_params[P_SUBSTEPS])
     x_op, u_op = setup.x_op, setup.u_op
 
-    def python_loop(integrate, deadline):
+    def python_loop(integrate: _Variant, deadline: float) -> int:
         obs_x = np.zeros(A_o.shape[0])
         obs_x[:pm] = (sc.start - x_op) * setup.eq1[:pm]
         if A_o.shape[0] > pm:
@@ -152,7 +171,7 @@ def run(args) -> int:
         controller = staticmethod(lambda zc, x_f: ctrl.step(zc, x_f))
 
         @staticmethod
-        def plant(z, u):
+        def plant(z: np.ndarray, u: float) -> np.ndarray:
             sol = solve_ivp(valve_rhs_numpy, (0.0, dt), z, args=(u, plant_params), method="RK45",
                             rtol=1e-6, atol=1e-9)
             return sol.y[:, -1]
@@ -162,7 +181,7 @@ def run(args) -> int:
 
     class PlainNumpy:
         @staticmethod
-        def controller(zc, x_f):
+        def controller(zc: np.ndarray, x_f: np.ndarray) -> float:
             pred = tab.phi @ zc  # (n_p, p)
             traj = pred[:, None, :] + tab.inputs[None, :, None] * tab.gamma[:, None, :]  # (n_p, n_u, p)
             err = (traj - x_f) @ F.T
@@ -175,7 +194,7 @@ def run(args) -> int:
             return float(tab.inputs[int(np.argmin(cost))])
 
         @staticmethod
-        def plant(z, u):
+        def plant(z: np.ndarray, u: float) -> np.ndarray:
             h = dt / n_sub
             for _ in range(n_sub):
                 k1 = valve_rhs_numpy(0.0, z, u, plant_params)
@@ -215,11 +234,11 @@ def run(args) -> int:
     return 0
 
 
-def _print_comparison(cfg, other, other_path, repeat: int) -> None:
+def _print_comparison(cfg: TuneConfig, other: TuneConfig, other_path: Path, repeat: int) -> None:
     """The default's and *other*'s compiled loops, timed interleaved (same load on both)."""
     mine_one, mine_ten, steps, mine_setup = _compiled_timers(cfg)
     other_one, other_ten, other_steps, other_setup = _compiled_timers(other)
-    times = {"mine_one": [], "mine_ten": [], "other_one": [], "other_ten": []}
+    times: dict[str, list[float]] = {"mine_one": [], "mine_ten": [], "other_one": [], "other_ten": []}
     for _ in range(max(repeat, 1)):
         times["mine_one"].append(mine_one(1))
         times["other_one"].append(other_one(1))

@@ -11,6 +11,12 @@ from __future__ import annotations
 import argparse
 import tempfile
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from tuning.search.config import TuneConfig
+    from tuning.search.evaluator import Evaluator
+    from tuning.search.summary import RunSummary
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -22,13 +28,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument("--chunk-size", type=int, default=None, help="override parallel.chunk_size")
 
 
-def _job(cfg, out, evaluator):
+def _job(cfg: TuneConfig, out: Path, evaluator: Evaluator) -> RunSummary:
     from tuning.search.driver import run_tune
 
     return run_tune(cfg, out, force=True, quiet=True, evaluator=evaluator, finalize=False)
 
 
-def run(args) -> int:
+def run(args: argparse.Namespace) -> int:
     import os
 
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
@@ -39,7 +45,7 @@ def run(args) -> int:
     from tuning.search.random_search import random_search
     from tuning.search.store import Store
 
-    overrides = {"robustness.enabled": False}
+    overrides: dict[str, object] = {"robustness.enabled": False}
     if args.pop_size:
         overrides["algorithm.pop_size"] = args.pop_size
     if args.n_gen:
@@ -48,7 +54,8 @@ def run(args) -> int:
         overrides["parallel.chunk_size"] = args.chunk_size
     cfg = load_config(args.config, overrides)
     key = config_sha256(cfg)
-    results = {}
+    results: dict[int, dict[str, Any]] = {}
+    rs: dict[str, Any] = {}  # the random search (with 2 workers)
     with tempfile.TemporaryDirectory() as tmp:
         for workers in (1, 2):
             start_ray(workers, "", quiet=True)
@@ -67,14 +74,12 @@ def run(args) -> int:
                 results[workers] = dict(summary=s, rate=s.n_evals / eval_s, gen_s=gen_s, eval_s=eval_s)
                 if workers == 2:
                     rs = random_search(cfg, s.n_evals, ev)
-                    results["random"] = rs
             finally:
                 stop_ray()
     r1, r2 = results[1], results[2]
     speedup = r2["rate"] / r1["rate"]
     overhead = (r2["gen_s"] - r2["eval_s"]) / r2["gen_s"] * 100.0
     s2 = r2["summary"]
-    rs = results["random"]
     print(f"job: {args.config}  pop {cfg.algorithm.pop_size} x {cfg.algorithm.n_gen} gen = {s2.n_evals} evaluations, "
           f"chunk {cfg.parallel.chunk_size}")
     print(f"1 worker : {r1['rate']:8.1f} evals/s  (evaluation {r1['eval_s']:.2f} s of {r1['gen_s']:.2f} s in generations)")
