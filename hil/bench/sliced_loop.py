@@ -6,7 +6,7 @@ steps (``tuning.sim.closed_loop.mptsc_decision`` and ``observer_update``, then t
 for samples ``k0 .. k1-1`` and keeps the loop state between calls
 in small arrays (``xhat``, ``carry = [u, y, v_prev]``), so a run cut into slices is bit-identical to
 the one-call simulation. It also checks the bench's position and coil-current limits on
-every sample (``tests/hil/test_emulator_equivalence.py`` checks the bit identity).
+every sample (``tests/hil/bench/test_emulator_equivalence.py`` checks the bit identity).
 
 The plant is the valve, called directly (``plant_models.valve.valve_step``, ``valve_position``,
 ``valve_coil_current`` - the functions tuning's valve plant wraps); passing the plant as

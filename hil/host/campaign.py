@@ -136,7 +136,7 @@ def run_campaign(path: str | Path, out: str | Path | None = None, *, resume: boo
     :func:`make_evaluator`.
 
     Raises:
-        ValueError: bad config / run directory; hil.host.client.HilError: a bench failed pre-flight;
+        ValueError: bad config / run directory; hil.errors.HilError: a bench failed pre-flight;
         InfrastructureError: bench work failed beyond its retries (resume later).
     """
     camp = Campaign.load(path)

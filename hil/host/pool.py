@@ -1,7 +1,7 @@
 """Run candidate jobs on several benches at once, one job at a time per bench.
 
 :class:`ThreadBenchPool` drives :class:`hil.host.runner.BenchRunner` objects in threads (one per
-bench); :class:`hil.host.campaign.RayBenchPool` does the same with ray actors. Both call
+bench); :class:`hil.host.ray_pool.RayBenchPool` does the same with ray actors. Both call
 ``on_done`` in the CALLING thread (results go to SQLite stores that belong to it), stop
 handing out jobs after the first error, wait for the jobs in flight and re-raise it.
 """

@@ -284,7 +284,7 @@ def _run_lanes(
                 u[c] = pid_step(pid_gains[c], pid_state[c], ref, y[c], dt, u_min, u_max)
             else:
                 # KEEP IN SYNC with mptsc_decision() (same steps, same order; inlined for speed,
-                # see its docstring); tests/hil/test_emulator_equivalence.py guards the bits.
+                # see its docstring); tests/hil/bench/test_emulator_equivalence.py guards the bits.
                 m = 0
                 if scheduled:
                     m = schedule_index(thresholds, ref - x_op, xhat[c, 0] if observer_on else states[c, 0])

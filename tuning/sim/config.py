@@ -43,7 +43,7 @@ class ModelConfig(StrictModel):
     """The controller's (and observer's) linear model."""
 
     #: "plant": the linear plant itself; otherwise a path to an identified model file
-    #: (``plant_models.identification.fitting.load_linear_model``).
+    #: (``plant_models.identification.model_file.load_linear_model``).
     source: str = "plant"
 
 

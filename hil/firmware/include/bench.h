@@ -1,4 +1,4 @@
-/* The bench side of hil/PROTOCOL.md (mptsc-bench-1.0) in portable C99.
+/* The bench side of hil/protocol/PROTOCOL.md (mptsc-bench-1.0) in portable C99.
  *
  * One bench_t holds everything (no malloc, no OS calls, fixed buffers sized by the
  * compiled-in configuration, see bench_cfg.h). The target provides a bench_hal_t (plant I/O,

@@ -5,7 +5,7 @@
  * model; mptsc_schedule picks the model per sample); the step runs in
  * real_t (float32, or double when built with -DBENCH_STEP_DOUBLE) with the operation order
  * of mptsc.kernel.evaluate_candidates / choose_index, so that in double it picks the same
- * index as the Python kernel (tests/hil/test_firmware_mptsc.py).
+ * index as the Python kernel (tests/hil/bench/test_firmware_mptsc.py).
  */
 #ifndef MPTSC_C_H
 #define MPTSC_C_H

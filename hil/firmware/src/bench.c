@@ -1,4 +1,4 @@
-/* The protocol state machine and the experiment runner (hil/PROTOCOL.md). */
+/* The protocol state machine and the experiment runner (hil/protocol/PROTOCOL.md). */
 #include <math.h>
 #include <string.h>
 

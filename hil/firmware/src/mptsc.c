@@ -80,7 +80,7 @@ int mptsc_build_tables(mptsc_tables_t *t, int model, double q11, double q22, dou
         for (i = 0; i < p; ++i) t->reach[l][i] = umax * fabs(t->gamma[l][i]);
     t->r = bench_cfg.r;
     t->zeta = zeta;
-    /* finiteness as hil.sim_adapter.SimModel.prepare checks it */
+    /* finiteness as tuning.sim.sim_model.SimModel.prepare checks it */
     for (l = 0; l < BCFG_NP; ++l) {
         if (!isfinite(t->weights[l])) return -1;
         for (i = 0; i < p; ++i) {

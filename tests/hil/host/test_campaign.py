@@ -1,5 +1,5 @@
 """Campaigns: tuning's driver with the candidates on several benches (threads backend on the
-virtual bus here; ray actors over vcan0 + vcan1 in tests/hil/test_campaign_vcan.py)."""
+virtual bus here; ray actors over vcan0 + vcan1 in tests/hil/host/test_campaign_vcan.py)."""
 
 from __future__ import annotations
 
