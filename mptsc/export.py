@@ -181,7 +181,7 @@ def operation_counts(tables: ControllerTables | ScheduledTables) -> dict[str, in
     return {"mul": mul, "add": add, "compare": compare, "total": mul + add + compare}
 
 
-def float32_schedule(thresholds: np.ndarray, ref_dev: float, x1: float) -> int:
+def float32_schedule(thresholds: np.ndarray, ref_dev: float | np.floating, x1: float | np.floating) -> int:
     """The local model ``PREFIX_schedule`` picks: the number of float32 ``thresholds`` that
     ``|ref_dev − x1|`` (float32: ref_dev = x_ref − x_op, x1 = x̂1) reaches."""
     e = np.abs(F32(ref_dev) - F32(x1))

@@ -25,8 +25,10 @@ def read_params_tables(path: str | Path) -> list[dict[str, float]]:
     p = Path(path)
     data = read_toml(p, what="params")
     raw = data.get("params")
+    if raw is None:
+        raise ConfigError(f"params: {p} has no [params] table")
     tables = raw if isinstance(raw, list) else [raw]
-    if raw is None or not all(isinstance(t, dict) for t in tables):
+    if not all(isinstance(t, dict) for t in tables):
         raise ConfigError(f"params: {p} has no [params] table")
     out = []
     for t in tables:

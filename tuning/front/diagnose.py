@@ -33,6 +33,7 @@ candidate id, hence the same noise seeds).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -43,6 +44,7 @@ from mptsc.input_rate import input_rate_form
 from plant_models.errors import PlantModelError
 from plant_models.valve import valve_initial_state
 from plant_models.valve_params import S_UDEL, S_V, S_X, valve_param_vector
+from tuning.search.config import TuneConfig
 from tuning.search.evaluator import Candidate, SimulationEvaluator
 from tuning.sim.closed_loop import (
     PLANT_VALVE,
@@ -52,7 +54,9 @@ from tuning.sim.closed_loop import (
     scheduled_models,
     simulate,
 )
+from tuning.sim.config import Scenario
 from tuning.sim.estimator import observer_model
+from tuning.sim.plants import ValvePlant
 from tuning.sim.scenarios import Perturbation, scenario_arrays
 
 __all__ = ["Diagnosis", "ScenarioDiagnosis", "StaticMap", "diagnose", "static_map", "summary_lines"]
@@ -165,8 +169,8 @@ def _model_errors(Phi: np.ndarray, Gamma: np.ndarray, xhat: np.ndarray, u: np.nd
     return err
 
 
-def static_map(valve_params_at, pressures: list[float], A: np.ndarray, B: np.ndarray, x_op: float,
-               u_op: float, positions: np.ndarray) -> StaticMap:
+def static_map(valve_params_at: Callable[[float], np.ndarray], pressures: list[float], A: np.ndarray,
+               B: np.ndarray, x_op: float, u_op: float, positions: np.ndarray) -> StaticMap:
     """The valve's holding input at ``positions`` (n_x,) for each pressure [bar] (parameter
     vectors from ``valve_params_at(pressure_bar)``) and the model's line."""
     g = _static_gain(A, B)
@@ -175,7 +179,7 @@ def static_map(valve_params_at, pressures: list[float], A: np.ndarray, B: np.nda
                      valve=valve.reshape(len(pressures), len(positions)), model=u_op + g * (positions - x_op))
 
 
-def diagnose(cfg, params: dict[str, float], scenarios: list | None = None,
+def diagnose(cfg: TuneConfig, params: dict[str, float], scenarios: list[Scenario] | None = None,
              pert: Perturbation | None = None, map_points: int = 41) -> Diagnosis:
     """Diagnose the MPTSC ``params`` (q11, q22, zeta, lambda, t_p) of ``cfg`` (a
     :class:`tuning.search.config.TuneConfig`) on ``scenarios`` (default: training then
@@ -248,6 +252,7 @@ def diagnose(cfg, params: dict[str, float], scenarios: list | None = None,
             model_share=np.bincount(models, minlength=setup.n_models) / max(models.size, 1)))
     static = None
     if setup.plant_kind == PLANT_VALVE:
+        assert isinstance(ev.plant, ValvePlant)  # the plant of PLANT_VALVE
         vcfg = ev.plant.valve_cfg
         default = vcfg.flow_force.supply_pressure_bar
         pressures = sorted({default if sc.pressure_bar is None else sc.pressure_bar for sc in scenarios})

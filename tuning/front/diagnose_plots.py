@@ -8,15 +8,20 @@ returns the path it wrote.
 from __future__ import annotations
 
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from tuning.front.diagnose import Diagnosis, ScenarioDiagnosis, StaticMap
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 __all__ = ["plot_scenario", "plot_static_map", "write_figures"]
 
 
-def _pyplot():
+def _pyplot() -> ModuleType:
     import matplotlib  # heavy optional dependency: imported when a figure is drawn
 
     matplotlib.use("Agg")
@@ -25,7 +30,7 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: Path) -> None:
+def _save(fig: Figure, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=80, metadata={"Software": None})
     _pyplot().close(fig)

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from mptsc.adaptive_inputs import fill_adaptive_inputs
+from mptsc.config_io import StrictModel
 from mptsc.export import (
     LoopConstants,
     RuntimeOptions,
@@ -28,6 +29,7 @@ from mptsc.export import (
     float32_schedule,
 )
 from mptsc.kernel import make_workspace, select_index
+from tuning.search.config import TuneConfig
 from tuning.search.evaluator import Candidate, SimulationEvaluator
 from tuning.sim.closed_loop import (
     LoopSetup,
@@ -51,10 +53,11 @@ EXPORTED_FIELDS = {
     "model": {"source"},
 }
 
-_SCHEMAS = {"controller": ControllerConfig, "observer": ObserverConfig, "model": ModelConfig}
+_SCHEMAS: dict[str, type[StrictModel]] = {"controller": ControllerConfig, "observer": ObserverConfig,
+                                          "model": ModelConfig}
 
 
-def export_support(cfg) -> None:
+def export_support(cfg: TuneConfig) -> None:
     """Raise ValueError naming the first controller, observer or model option (set away from
     its default) that the export does not carry, or an MPTSC loop the check cannot replay."""
     for section, schema in _SCHEMAS.items():
@@ -142,7 +145,7 @@ def _replay64(setup: LoopSetup, tables: ScheduledTables, options: RuntimeOptions
     return idx, v_prev, error
 
 
-def check_export(cfg, params: dict[str, float]) -> ExportCheck:
+def check_export(cfg: TuneConfig, params: dict[str, float]) -> ExportCheck:
     """Simulate ``params`` on ``cfg``'s validation scenarios (training ones if it has none) and
     compare, at every controller step, the float32 controller's choice with the float64 one
     (same state, same previous input (rate), same disturbance estimate).

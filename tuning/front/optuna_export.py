@@ -45,7 +45,7 @@ def export_optuna(reader: RunReader, storage: str, study_name: str | None = None
     the Optuna *storage* URL (e.g. ``sqlite:///study.db``) and return the ``optuna.Study``.
     Raises ValueError if the storage already holds a study of that name."""
     import optuna
-    from optuna.distributions import FloatDistribution
+    from optuna.distributions import BaseDistribution, FloatDistribution
     from optuna.trial import TrialState, create_trial
 
     archive = reader.archive()
@@ -53,7 +53,8 @@ def export_optuna(reader: RunReader, storage: str, study_name: str | None = None
     missing = [n for n in archive.var_names if n not in bounds]
     if missing:
         raise ValueError(f"RUN: config.toml has no [decision.{missing[0]}] bounds")
-    distributions = {n: FloatDistribution(bounds[n][0], bounds[n][1], log=bounds[n][2]) for n in archive.var_names}
+    distributions: dict[str, BaseDistribution] = {
+        n: FloatDistribution(bounds[n][0], bounds[n][1], log=bounds[n][2]) for n in archive.var_names}
     name = study_name or reader.name
     optuna.logging.set_verbosity(optuna.logging.WARNING)
     try:

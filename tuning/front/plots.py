@@ -7,6 +7,8 @@ only that a file exists).
 from __future__ import annotations
 
 from pathlib import Path
+from types import ModuleType
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -15,12 +17,15 @@ from tuning.front.run_reader import Archive, RunReader
 from tuning.pareto import knee_index
 from tuning.sim.metrics import OBJECTIVE_NAMES
 
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
 LABELS = {"rise_time_s": "rise time [s]", "settling_time_s": "settling time [s]",
           "overshoot_pct": "overshoot [%]"}
 PAIRS = ((0, 1), (0, 2), (1, 2))
 
 
-def _pyplot():
+def _pyplot() -> ModuleType:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -29,7 +34,7 @@ def _pyplot():
     return plt
 
 
-def _save(fig, path: Path) -> None:
+def _save(fig: Figure, path: Path) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=90, metadata={"Software": None})
     _pyplot().close(fig)

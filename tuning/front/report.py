@@ -19,8 +19,10 @@ import gzip
 import html
 import json
 from collections.abc import Mapping, Sequence
+from typing import Any
 
 import numpy as np
+import numpy.typing as npt
 
 from tuning.front.inspect import front_view
 from tuning.front.run_reader import RunReader
@@ -58,7 +60,7 @@ def decimate_trace(trace: Mapping[str, np.ndarray]) -> dict[str, list[float]]:
 SHARED_SIGNALS = ("t", "x_ref")
 
 
-def _pack(values: np.ndarray) -> str:
+def _pack(values: npt.ArrayLike) -> str:
     """float32 little-endian bytes of *values* as base64 (the page decodes it to a Float32Array)."""
     return base64.b64encode(np.asarray(values, dtype="<f4").tobytes()).decode("ascii")
 
@@ -89,7 +91,7 @@ def pack_traces(traces: Mapping[str, Mapping[str, Mapping[str, np.ndarray]]]) ->
 
 def build_report(
     title: str,
-    front: Sequence[Mapping[str, object]],
+    front: Sequence[Mapping[str, Any]],
     variables: Sequence[str],
     traces: Mapping[str, Mapping[str, Mapping[str, np.ndarray]]],
     meta: Mapping[str, object] | None = None,
@@ -108,11 +110,11 @@ def build_report(
 
     rows = []
     for row in front:
-        entry = {"id": str(row["id"])}
+        entry: dict[str, str | float] = {"id": str(row["id"])}
         for name in (*variables, *OBJECTIVES):
-            entry[name] = float(row[name])  # type: ignore[arg-type]
+            entry[name] = float(row[name])
         rows.append(entry)
-    data = {
+    data: dict[str, Any] = {
         "title": title,
         "variables": list(variables),
         "objectives": OBJECTIVES,

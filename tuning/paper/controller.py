@@ -15,8 +15,9 @@ set. ``n_inputs`` is the number of candidates per step either way.
 from __future__ import annotations
 
 import math
+from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Literal
+from typing import Any, Literal, cast
 
 import numpy as np
 from numba import njit, prange
@@ -84,25 +85,26 @@ class MptscParams:
         }
 
     @classmethod
-    def from_dict(cls, data: dict[str, object]) -> MptscParams:
+    def from_dict(cls, data: Mapping[str, Any]) -> MptscParams:
         """Inverse of :meth:`to_dict`; raises ValueError on a missing or malformed entry."""
+        # the casts claim no more than check() below verifies (four entries, known names)
         try:
-            q = tuple(float(v) for v in data["q"])  # type: ignore[union-attr]
+            q = tuple(float(v) for v in data["q"])
             raw_max = data.get("x_max", [None] * 4)
-            x_max = tuple(math.inf if v is None else float(v) for v in raw_max)  # type: ignore[union-attr]
+            x_max = tuple(math.inf if v is None else float(v) for v in raw_max)
             params = cls(
-                q=q,  # type: ignore[arg-type]
-                r=float(data["r"]),  # type: ignore[arg-type]
-                t_p=float(data["t_p"]),  # type: ignore[arg-type]
-                n_points=int(data["n_points"]),  # type: ignore[call-overload]
-                substeps=int(data.get("substeps", 1)),  # type: ignore[call-overload]
-                zeta=float(data.get("zeta", 1.0)),  # type: ignore[arg-type]
-                lam=float(data.get("lam", 1.0)),  # type: ignore[arg-type]
-                prediction=str(data.get("prediction", "euler")),  # type: ignore[arg-type]
-                x_max=x_max,  # type: ignore[arg-type]
-                input_set=str(data.get("input_set", "equidistant")),  # type: ignore[arg-type]
-                n_fine=int(data.get("n_fine", 1)),  # type: ignore[call-overload]
-                fine_step=float(data.get("fine_step", 1.0)),  # type: ignore[arg-type]
+                q=cast("tuple[float, float, float, float]", q),
+                r=float(data["r"]),
+                t_p=float(data["t_p"]),
+                n_points=int(data["n_points"]),
+                substeps=int(data.get("substeps", 1)),
+                zeta=float(data.get("zeta", 1.0)),
+                lam=float(data.get("lam", 1.0)),
+                prediction=cast("PaperPrediction", str(data.get("prediction", "euler"))),
+                x_max=cast("tuple[float, float, float, float]", x_max),
+                input_set=cast("PaperInputSet", str(data.get("input_set", "equidistant"))),
+                n_fine=int(data.get("n_fine", 1)),
+                fine_step=float(data.get("fine_step", 1.0)),
             )
         except (KeyError, TypeError, ValueError) as exc:
             raise ValueError(f"params: malformed entry ({exc})") from None

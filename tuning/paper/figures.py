@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import dataclasses
 import os
+from typing import Any
 
 import numpy as np
 from matplotlib.backends.backend_agg import FigureCanvasAgg
@@ -72,7 +73,7 @@ def plot_fan(params: MptscParams, path: str) -> str:
         chosen = int(np.searchsorted(tables.inputs, u[k]))
         for j, u_j in enumerate(tables.inputs):
             pred = np.concatenate([[x[k, 0]], tables.phi[:, 0, :] @ x[k] + tables.gamma[:, 0] * u_j])
-            style = {"color": "C3", "lw": 2.2, "zorder": 3} if j == chosen else {
+            style: dict[str, Any] = {"color": "C3", "lw": 2.2, "zorder": 3} if j == chosen else {
                 "color": f"C{n}", "lw": 0.8, "alpha": 0.6}
             ax.plot(t[k] + t_pred, pred, **style)
         ax.plot([], [], color=f"C{n}", lw=0.8, label=f"candidates at t = {t[k]:.2f} s")

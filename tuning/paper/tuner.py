@@ -10,7 +10,8 @@ n_inputs − 2) and log10 of their spacing (the pattern is tuned once, then fixe
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from typing import Any
 
 import numpy as np
 
@@ -60,7 +61,7 @@ def gain_match(
     r = (sol[3] - float(np.sum(w[:, None] * tables.gamma**2 * q[None, :]))) / float(w.sum())
     if np.any(q < 0.0) or not r >= 0.0:
         return None
-    return MptscParams(q=tuple(float(v) for v in q), r=float(r), t_p=base.t_p,  # type: ignore[arg-type]
+    return MptscParams(q=(1.0, float(sol[0]), float(sol[1]), float(sol[2])), r=float(r), t_p=base.t_p,
                        n_points=n_points, substeps=substeps, lam=lam, zeta=zeta)
 
 
@@ -104,12 +105,14 @@ def decode(v: np.ndarray, x_max: tuple[float, float, float, float] = (math.inf,)
     g = np.clip(g, lower, upper)
     n_p = int(round(g[6]))
     sub = int(round(g[7]))
-    extra = ({"input_set": "adaptive", "n_fine": fine_count(float(g[8]), int(n_inputs)),
-              "fine_step": float(10.0 ** g[9])} if adaptive else {})
-    return MptscParams(q=(1.0, float(10.0 ** g[0]), float(10.0 ** g[1]), float(10.0 ** g[2])),
-                       r=float(10.0 ** g[3]),
-                       t_p=n_p * sub * DT, n_points=n_p, substeps=sub, zeta=float(10.0 ** g[4]),
-                       lam=float(g[5]), x_max=x_max, **extra)
+    params = MptscParams(q=(1.0, float(10.0 ** g[0]), float(10.0 ** g[1]), float(10.0 ** g[2])),
+                         r=float(10.0 ** g[3]),
+                         t_p=n_p * sub * DT, n_points=n_p, substeps=sub, zeta=float(10.0 ** g[4]),
+                         lam=float(g[5]), x_max=x_max)
+    if adaptive and n_inputs is not None:  # (n_inputs is given for an adaptive genome: checked above)
+        params = replace(params, input_set="adaptive", n_fine=fine_count(float(g[8]), int(n_inputs)),
+                         fine_step=float(10.0 ** g[9]))
+    return params
 
 
 def encode(params: MptscParams) -> np.ndarray:
@@ -198,7 +201,7 @@ def tune(n_inputs: int, seed: int = 1, pop_size: int = 48, n_gen: int = 40,
             super().__init__(n_var=lower.size, n_obj=1, n_ieq_constr=1 if constrained else 0,
                              xl=lower, xu=upper)
 
-        def _evaluate(self, X, out, *args, **kwargs):  # pymoo's name
+        def _evaluate(self, X: np.ndarray, out: dict[str, Any], *args: Any, **kwargs: Any) -> None:  # pymoo's name
             fits, violation = evaluate_population(X, n_inputs, x1_lqr, x_max, parallel)
             count[0] += X.shape[0]
             out["F"] = np.where(np.isfinite(fits), -fits, 1e9)

@@ -22,8 +22,8 @@ from tuning.errors import RunDirError
 from tuning.pareto import archive_front, hypervolume, knee_index
 from tuning.search.callback import Callback
 from tuning.search.config import TuneConfig, config_sha256
-from tuning.search.evaluator import Candidate, Evaluator
-from tuning.search.front_csv import front_rows, write_front_csv
+from tuning.search.evaluator import Candidate, EvaluationResult, Evaluator
+from tuning.search.front_csv import Rows, front_rows, write_front_csv
 from tuning.search.parallel import SerialEvaluator
 from tuning.search.problem import TuningProblem, load_seed_params
 from tuning.search.progress import Progress
@@ -65,7 +65,7 @@ def make_algorithm(cfg: TuneConfig, problem: TuningProblem, seed_X: np.ndarray |
     return algorithm
 
 
-def _merge_front(old, new):
+def _merge_front(old: Rows, new: Rows) -> Rows:
     ids = list(old[0])
     seen = set(ids)
     add = [i for i, cid in enumerate(new[0]) if cid not in seen]
@@ -161,7 +161,11 @@ def _search(cfg: TuneConfig, out: Path, problem: TuningProblem, store: Store, re
     finished = {int(g[0]): g for g in store.generations()}  # gen -> (gen, n_evals, hv, ...)
     replay_s = None
     a = cfg.algorithm
-    total = a.n_evals if a.n_evals is not None else a.n_gen * a.pop_size
+    if a.n_evals is not None:
+        total = a.n_evals
+    else:
+        assert a.n_gen is not None  # the config's validator: n_gen or n_evals is set
+        total = a.n_gen * a.pop_size
     progress = Progress(quiet, total, cfg.run.name, n_gen=a.n_gen if a.n_evals is None else None)
     f_ids, f_P, f_F, f_G, _ = front_rows(store, problem)
     if resume:  # front.csv is derived from the archive, never read back
@@ -181,7 +185,8 @@ def _search(cfg: TuneConfig, out: Path, problem: TuningProblem, store: Store, re
             if replay_s is None and replay.done:
                 replay_s = time.perf_counter() - t_start
 
-            def on_chunk(part, res, todo=todo, X=X, params=params):
+            def on_chunk(part: list[int], res: EvaluationResult, todo: list[int] = todo, X: np.ndarray = X,
+                         params: list[dict[str, float]] = params) -> None:
                 rows = [todo[k] for k in part]
                 store.add(gen, rows, X[rows], [params[k] for k in rows], res)
                 if callback is not None and _wants_stop(callback, callback.on_chunk(gen, [cands[k].id for k in rows], res)):

@@ -25,10 +25,11 @@ from typing import Protocol
 import numpy as np
 
 from tuning.search.config import TuneConfig
-from tuning.sim.closed_loop import LANES, STATUS_OK, simulate
+from tuning.sim.closed_loop import LANES, STATUS_OK, BatchResult, simulate
+from tuning.sim.config import Scenario
 from tuning.sim.metrics import MetricSettings, penalty_metrics, score, step_metrics_rows
 from tuning.sim.plants import loop_setup, make_plant
-from tuning.sim.scenarios import Perturbation, scenario_arrays
+from tuning.sim.scenarios import Perturbation, ScenarioArrays, scenario_arrays
 
 
 class Status(str, enum.Enum):
@@ -92,7 +93,8 @@ class SimulationEvaluator:
         self.settings = MetricSettings.from_config(cfg.metrics)
         self.u_ss_gain = float(self.setup.eq1[-1]) if cfg.controller.input_rate else 0.0
 
-    def simulate(self, candidates: Sequence[Candidate], scenarios: Sequence, pert: Perturbation | None = None):
+    def simulate(self, candidates: Sequence[Candidate], scenarios: Sequence[Scenario],
+                 pert: Perturbation | None = None) -> tuple[BatchResult, ScenarioArrays]:
         arrays = scenario_arrays(
             self.plant, list(scenarios), [c.id for c in candidates], self.run_seed, self.u_ss_gain, pert
         )

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import csv
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -14,17 +15,21 @@ from tuning.sim.metrics import OBJECTIVE_NAMES
 
 __all__ = ["front_rows", "read_front_csv", "write_front_csv"]
 
+#: (ids, P (n, n_var), F (n, 3), G (n, n_g)) of archived evaluations
+Rows = tuple[list[str], np.ndarray, np.ndarray, np.ndarray]
 
-def front_rows(store: Store, problem: TuningProblem):
+
+def front_rows(store: Store, problem: TuningProblem) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray, Rows]:
     """(ids, P, F, G) of the archive front, and (ids, P, F, G) of the whole archive."""
     ids, P, F, G, _ = store.all()
     idx = archive_front(F, G)
     return [ids[i] for i in idx], P[idx], F[idx], G[idx], (ids, P, F, G)
 
 
-def write_front_csv(path: Path, problem: TuningProblem, ids, P, F, G) -> None:
+def write_front_csv(path: Path, problem: TuningProblem, ids: Sequence[str], P: np.ndarray, F: np.ndarray,
+                    G: np.ndarray) -> None:
     """Write the front (sorted by rise, settling, overshoot) atomically."""
-    order = np.lexsort((F[:, 2], F[:, 1], F[:, 0])) if len(ids) else []
+    order: np.ndarray | list[int] = np.lexsort((F[:, 2], F[:, 1], F[:, 0])) if len(ids) else []
     tmp = path.with_suffix(".csv.tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)

@@ -17,24 +17,30 @@ import io
 import logging
 import math
 import os
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, TypeVar
 
 import numpy as np
 
 from tuning.errors import InfrastructureError
+from tuning.search.config import TuneConfig
 from tuning.search.evaluator import (
     Candidate,
     EvaluationResult,
     SimulationEvaluator,
     Status,
 )
+from tuning.sim.config import Scenario
+from tuning.sim.scenarios import Perturbation
 
 log = logging.getLogger(f"mptsc.{__name__}")
+
+_T = TypeVar("_T")
 
 _EVALUATORS: dict[str, SimulationEvaluator] = {}
 
 
-def _evaluator_for(cfg, key: str) -> SimulationEvaluator:
+def _evaluator_for(cfg: TuneConfig, key: str) -> SimulationEvaluator:
     ev = _EVALUATORS.get(key)
     if ev is None:
         ev = SimulationEvaluator(cfg)
@@ -43,11 +49,12 @@ def _evaluator_for(cfg, key: str) -> SimulationEvaluator:
     return ev
 
 
-def _scenarios(cfg, which: str):
+def _scenarios(cfg: TuneConfig, which: str) -> list[Scenario]:
     return list(cfg.scenarios.train if which == "train" else cfg.scenarios.validation)
 
 
-def evaluate_chunk(cfg, key: str, candidates: list[Candidate], which: str, pert) -> EvaluationResult:
+def evaluate_chunk(cfg: TuneConfig, key: str, candidates: list[Candidate], which: str,
+                   pert: Perturbation | None) -> EvaluationResult:
     """One chunk: the candidates on the *which* (``"train"`` / ``"validation"``) scenarios of
     *cfg* (plant perturbation *pert* or None) in one compiled call; the simulation evaluator is
     cached per process under the config hash *key*."""
@@ -55,7 +62,7 @@ def evaluate_chunk(cfg, key: str, candidates: list[Candidate], which: str, pert)
     return ev.evaluate(candidates, _scenarios(cfg, which), pert)
 
 
-def chunks(candidates: Sequence, size: int) -> list[list]:
+def chunks(candidates: Sequence[_T], size: int) -> list[list[_T]]:
     return [list(candidates[i : i + size]) for i in range(0, len(candidates), size)]
 
 
@@ -75,13 +82,13 @@ OnChunk = Callable[[list[int], EvaluationResult], None]
 class SerialEvaluator:
     """In-process chunked evaluation (no ray)."""
 
-    def __init__(self, cfg, key: str, chunk_size: int) -> None:
+    def __init__(self, cfg: TuneConfig, key: str, chunk_size: int) -> None:
         self.cfg = cfg
         self.key = key
         self.chunk_size = chunk_size
         self.workers = 1
 
-    def run(self, candidates: Sequence[Candidate], which: str = "train", pert=None,
+    def run(self, candidates: Sequence[Candidate], which: str = "train", pert: Perturbation | None = None,
             on_chunk: OnChunk | None = None) -> EvaluationResult:
         results: dict[int, EvaluationResult] = {}
         positions = list(range(len(candidates)))
@@ -123,7 +130,7 @@ DEFAULT_NUMBA_CACHE_DIR = "/tmp/mptsc-numba-cache"
 _BLAS_THREADS = {"OPENBLAS_NUM_THREADS": "1", "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
 
 
-def cluster_runtime_env(numba_cache_dir: str = DEFAULT_NUMBA_CACHE_DIR) -> dict:
+def cluster_runtime_env(numba_cache_dir: str = DEFAULT_NUMBA_CACHE_DIR) -> dict[str, Any]:
     """The ray ``runtime_env`` of a job on an existing cluster: the four packages as
     ``py_modules`` (the source folders of this process's imports, without caches), so the nodes
     need neither our code installed nor a PYTHONPATH, and always run the driver's version;
@@ -131,7 +138,11 @@ def cluster_runtime_env(numba_cache_dir: str = DEFAULT_NUMBA_CACHE_DIR) -> dict:
     node can create and write) and one BLAS thread per worker."""
     import importlib
 
-    modules = [os.path.dirname(importlib.import_module(name).__file__) for name in PACKAGES]
+    modules = []
+    for name in PACKAGES:
+        init = importlib.import_module(name).__file__
+        assert init is not None  # our packages are regular packages (an __init__.py each)
+        modules.append(os.path.dirname(init))
     return {
         "py_modules": modules,
         "excludes": ["__pycache__", "*.pyc", "*.nbi", "*.nbc"],
@@ -157,7 +168,7 @@ def start_ray(workers: int, address: str = "", quiet: bool = True,
     os.environ.setdefault("RAY_USAGE_STATS_ENABLED", "0")
     os.environ.setdefault("RAY_DEDUP_LOGS", "0")
     logging.getLogger("ray").setLevel(logging.ERROR)
-    kwargs = dict(log_to_driver=False, configure_logging=False, logging_level=logging.ERROR)
+    kwargs: dict[str, Any] = dict(log_to_driver=False, configure_logging=False, logging_level=logging.ERROR)
     if address:
         runtime_env = cluster_runtime_env(numba_cache_dir)
         log.info("joining the ray cluster at %s; shipping %s (runtime_env py_modules)", address,
@@ -192,7 +203,7 @@ def ray_start_timeout_message(detail: str) -> str:
 
 
 @contextlib.contextmanager
-def _quiet_fds():
+def _quiet_fds() -> Iterator[None]:
     """Silence stdout/stderr at the file-descriptor level (ray's C++ core writes there)."""
     import sys
 
@@ -222,12 +233,13 @@ def stop_ray(quiet: bool = True) -> None:
             ray.shutdown()
 
 
-_REMOTE: dict[Callable, object] = {}
-
 ChunkFn = Callable[..., EvaluationResult]
 
+#: ray's remote function of each chunk function
+_REMOTE: dict[ChunkFn, Any] = {}
 
-def _remote(fn: ChunkFn):
+
+def _remote(fn: ChunkFn) -> Any:
     remote = _REMOTE.get(fn)
     if remote is None:
         import ray
@@ -242,7 +254,7 @@ class RayEvaluator:
     *chunk_fn*: the task function, called on a worker as ``chunk_fn(cfg, key, candidates,
     which, pert)`` (default :func:`evaluate_chunk`; tests pass one whose worker dies)."""
 
-    def __init__(self, cfg, key: str, chunk_size: int, max_retries: int,
+    def __init__(self, cfg: TuneConfig, key: str, chunk_size: int, max_retries: int,
                  chunk_fn: ChunkFn | None = None) -> None:
         import ray
 
@@ -255,15 +267,15 @@ class RayEvaluator:
         self.workers = max(1, int(ray.cluster_resources().get("CPU", 1)))
         self.retried_chunks = 0
 
-    def run(self, candidates: Sequence[Candidate], which: str = "train", pert=None,
+    def run(self, candidates: Sequence[Candidate], which: str = "train", pert: Perturbation | None = None,
             on_chunk: OnChunk | None = None) -> EvaluationResult:
         import ray
         from ray.exceptions import RayError
 
         fn = _remote(self.chunk_fn)
         parts = chunks(list(range(len(candidates))), balanced_chunk(len(candidates), self.chunk_size, self.workers))
-        pending = {}
-        attempts = {}
+        pending: dict[Any, list[int]] = {}  # ray ObjectRef -> positions
+        attempts: dict[int, int] = {}
         for part in parts:
             ref = fn.remote(self.cfg_ref, self.key, [candidates[i] for i in part], which, pert)
             pending[ref] = part

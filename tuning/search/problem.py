@@ -53,7 +53,7 @@ class TuningProblem(Problem):
         self.objective_names = OBJECTIVE_NAMES
         super().__init__(n_var=len(self.names), n_obj=3, n_ieq_constr=len(self.constraint_names), xl=xl, xu=xu)
 
-    def decode(self, X: np.ndarray) -> list[dict]:
+    def decode(self, X: np.ndarray) -> list[dict[str, float]]:
         """Decision vectors (n, n_var) in search coordinates -> parameter dicts (natural units)."""
         X = np.atleast_2d(np.asarray(X, float))
         values = np.where(self.log, 10.0 ** X, X)

@@ -3,14 +3,17 @@ variables), same evaluator, same budget, same hypervolume reference point as the
 
 from __future__ import annotations
 
+from typing import Any
+
 import numpy as np
 
 from tuning.pareto import archive_front, hypervolume
-from tuning.search.evaluator import Candidate
+from tuning.search.config import TuneConfig
+from tuning.search.evaluator import Candidate, Evaluator
 from tuning.search.problem import TuningProblem
 
 
-def random_search(cfg, n_evals: int, evaluator, seed: int | None = None) -> dict:
+def random_search(cfg: TuneConfig, n_evals: int, evaluator: Evaluator, seed: int | None = None) -> dict[str, Any]:
     """Evaluate ``n_evals`` random candidates; returns {"F", "G", "front", "hv", "X"}."""
     problem = TuningProblem(cfg)
     rng = np.random.default_rng(cfg.algorithm.seed if seed is None else seed)

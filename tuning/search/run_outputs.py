@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import json
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -16,9 +17,10 @@ from tuning.search.front_csv import front_rows, read_front_csv
 from tuning.search.problem import TuningProblem
 from tuning.search.store import Store
 from tuning.search.summary import RunSummary
+from tuning.sim.config import Scenario
 from tuning.sim.metrics import METRIC_NAMES, OBJECTIVE_NAMES
 from tuning.sim.npz import save_npz
-from tuning.sim.scenarios import perturbations
+from tuning.sim.scenarios import Perturbation, perturbations
 
 __all__ = ["finalize_run", "robustness", "write_traces"]
 
@@ -28,13 +30,14 @@ def _front_candidates(out: Path, problem: TuningProblem) -> list[Candidate]:
     return [Candidate(cid, {n: float(cols[n][i]) for n in problem.names}) for i, cid in enumerate(ids)]
 
 
-def write_traces(cfg: TuneConfig, out: Path, cands: list[Candidate], scenarios: list | None = None) -> list[Path]:
+def write_traces(cfg: TuneConfig, out: Path, cands: list[Candidate],
+                 scenarios: list[Scenario] | None = None) -> list[Path]:
     """One npz per candidate: t (N,), and per scenario s: x_s, y_s, u_s, xhat_s, ref_s arrays."""
     ev = SimulationEvaluator(cfg)
     scen = list(cfg.scenarios.train if scenarios is None else scenarios)
     tdir = out / "traces"
     tdir.mkdir(exist_ok=True)
-    paths = []
+    paths: list[Path] = []
     if not cands:
         return paths
     batch, _ = ev.simulate(cands, scen)
@@ -54,7 +57,7 @@ def write_traces(cfg: TuneConfig, out: Path, cands: list[Candidate], scenarios: 
     return paths
 
 
-def plot_pareto(out: Path, F_all, G_all, F_front) -> None:
+def plot_pareto(out: Path, F_all: np.ndarray, G_all: np.ndarray, F_front: np.ndarray) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -75,7 +78,7 @@ def plot_pareto(out: Path, F_all, G_all, F_front) -> None:
     plt.close(fig)
 
 
-def plot_convergence(out: Path, gens) -> None:
+def plot_convergence(out: Path, gens: Sequence[Sequence[float]]) -> None:
     import matplotlib
 
     matplotlib.use("Agg")
@@ -92,10 +95,10 @@ def plot_convergence(out: Path, gens) -> None:
     plt.close(fig)
 
 
-def robustness(cfg, out: Path, cands: list[Candidate], evaluator) -> Path:
+def robustness(cfg: TuneConfig, out: Path, cands: list[Candidate], evaluator: Evaluator) -> Path:
     """The front on the held-out validation scenarios and on perturbed plants -> robustness.csv."""
 
-    cases = []
+    cases: list[tuple[str, str, Perturbation | None]] = []
     if cfg.scenarios.validation:
         cases.append(("validation", "validation", None))
     for pert in perturbations(cfg.robustness.perturbation)[1:]:
@@ -105,8 +108,10 @@ def robustness(cfg, out: Path, cands: list[Candidate], evaluator) -> Path:
         w = csv.writer(fh)
         w.writerow(["id", "case", *METRIC_NAMES, "feasible", "status"])
         if cands:
-            for label, which, pert in cases:
-                res = evaluator.run(cands, which, pert, None)
+            for label, which, case_pert in cases:
+                res = evaluator.run(cands, which, case_pert, None)
+                if res.metrics is None:
+                    raise ValueError("robustness: the evaluator returned no metrics")
                 feas = feasible_mask(res.G)
                 for i, c in enumerate(cands):
                     w.writerow([c.id, label, *[repr(float(v)) for v in res.metrics[i]], int(feas[i]),

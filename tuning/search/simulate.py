@@ -19,6 +19,7 @@ import numpy as np
 from tuning.search.config import TuneConfig, load_config
 from tuning.search.evaluator import Candidate, SimulationEvaluator
 from tuning.search.problem import TuningProblem, load_seed_params
+from tuning.sim.config import Scenario
 from tuning.sim.measurement_mf4 import VALVE_UNITS, write_measurement
 from tuning.sim.metrics import METRIC_NAMES, MetricSettings, step_metrics
 from tuning.sim.npz import save_npz
@@ -128,7 +129,8 @@ def simulate(
     return result
 
 
-def _write_traces(folder: Path, name: str, t, sc, x1, y, u, aux, xhat) -> None:
+def _write_traces(folder: Path, name: str, t: np.ndarray, sc: Scenario, x1: np.ndarray, y: np.ndarray,
+                  u: np.ndarray, aux: np.ndarray, xhat: np.ndarray) -> None:
     n = t.shape[0]
     save_npz(folder / f"{name}.npz", {"t": t, "x1": x1, "y": y, "u": u, "aux": aux, "xhat": xhat,
                                       "reference": np.full(n, sc.target)})
@@ -141,7 +143,8 @@ def _write_traces(folder: Path, name: str, t, sc, x1, y, u, aux, xhat) -> None:
                         f"{aux[k]:.9g}", *[f"{v:.9g}" for v in xhat[k]]])
 
 
-def _plot(path: Path, t, sc, x, y, u, aux, xhat, aux_label: str) -> None:
+def _plot(path: Path, t: np.ndarray, sc: Scenario, x: np.ndarray, y: np.ndarray, u: np.ndarray, aux: np.ndarray,
+          xhat: np.ndarray, aux_label: str) -> None:
     """The four-panel PNG of one scenario (t in ms)."""
     import matplotlib  # heavy, only when plotting
 

@@ -18,14 +18,18 @@ from __future__ import annotations
 import json
 import sqlite3
 import time
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Mapping
 from contextlib import contextmanager
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from tuning.errors import RunDirError
 from tuning.sim.metrics import METRIC_NAMES, OBJECTIVE_NAMES
+
+if TYPE_CHECKING:
+    from tuning.search.evaluator import EvaluationResult
 
 __all__ = ["Store", "set_wal_mode", "sqlite_errors_named"]
 
@@ -63,7 +67,7 @@ def set_wal_mode(con: sqlite3.Connection, timeout_s: float) -> None:
 class Store:
     """The archive of one run (see module doc); SQLite errors name the file (:class:`RunDirError`)."""
 
-    def __init__(self, path: Path, var_names, constraint_names) -> None:
+    def __init__(self, path: Path, var_names: Iterable[str], constraint_names: Iterable[str]) -> None:
         self.path = Path(path)
         self.var_names = tuple(var_names)
         self.constraint_names = tuple(constraint_names)
@@ -95,7 +99,7 @@ class Store:
         self.con.close()
 
     # meta
-    def get_meta(self, key: str):
+    def get_meta(self, key: str) -> Any:
         """The JSON value stored under *key* (None: not stored)."""
         with sqlite_errors_named(self.path):
             row = self.con.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
@@ -106,20 +110,20 @@ class Store:
         except (TypeError, ValueError) as exc:
             raise RunDirError(f"{self.path}: meta {key!r} is not JSON ({exc})") from None
 
-    def set_meta(self, key: str, value) -> None:
+    def set_meta(self, key: str, value: object) -> None:
         """Store *value* (JSON-serialisable) under *key*."""
         self.set_meta_items({key: value})
 
-    def set_meta_items(self, items: dict) -> None:
+    def set_meta_items(self, items: Mapping[str, object]) -> None:
         """Store several key/value pairs in one transaction (all or none)."""
         with sqlite_errors_named(self.path), self.con:
             self.con.executemany("INSERT OR REPLACE INTO meta VALUES (?, ?)",
                                  [(k, json.dumps(v)) for k, v in items.items()])
 
     # evaluations
-    def lookup(self, ids: list[str]) -> dict[str, dict]:
+    def lookup(self, ids: list[str]) -> dict[str, dict[str, Any]]:
         """Archived rows (column name -> value) of those *ids* that are archived."""
-        out = {}
+        out: dict[str, dict[str, Any]] = {}
         with sqlite_errors_named(self.path):
             for i in range(0, len(ids), 500):
                 part = ids[i : i + 500]
@@ -136,13 +140,16 @@ class Store:
             rows = self.con.execute("SELECT id FROM evaluations WHERE gen = ? ORDER BY idx", (gen,)).fetchall()
         return [r[0] for r in rows]
 
-    def row_fg(self, row: dict) -> tuple[np.ndarray, np.ndarray]:
+    def row_fg(self, row: Mapping[str, Any]) -> tuple[np.ndarray, np.ndarray]:
         F = np.array([row[f"f_{n}"] for n in OBJECTIVE_NAMES], float)
         G = np.array([row[f"g_{n}"] for n in self.constraint_names], float)
         return F, G
 
-    def add(self, gen: int, idx: list[int], X: np.ndarray, params: list[dict], result) -> None:
+    def add(self, gen: int, idx: list[int], X: np.ndarray, params: list[dict[str, float]],
+            result: EvaluationResult) -> None:
         """Insert one chunk's rows and commit (one transaction)."""
+        if result.wall_time is None:
+            raise ValueError("add: the result has no wall_time (every evaluator sets it)")
         now = time.time()
         rows = []
         for k in range(len(idx)):
@@ -177,14 +184,15 @@ class Store:
         with sqlite_errors_named(self.path):
             return int(self.con.execute("SELECT COUNT(*) FROM evaluations").fetchone()[0])
 
-    def add_generation(self, gen, n_evals, hv, front_size, gen_wall, eval_wall) -> None:
+    def add_generation(self, gen: int, n_evals: int, hv: float, front_size: int, gen_wall: float,
+                       eval_wall: float) -> None:
         with sqlite_errors_named(self.path), self.con:
             self.con.execute(
                 "INSERT OR REPLACE INTO generations VALUES (?, ?, ?, ?, ?, ?, ?)",
                 (gen, n_evals, hv, front_size, gen_wall, eval_wall, time.time()),
             )
 
-    def generations(self) -> list[tuple]:
+    def generations(self) -> list[tuple[Any, ...]]:
         """(gen, n_evals, hv, front_size, gen_wall_s, eval_wall_s) per finished generation."""
         with sqlite_errors_named(self.path):
             return self.con.execute(

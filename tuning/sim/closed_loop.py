@@ -36,11 +36,11 @@ from mptsc.adaptive_inputs import (
 )
 from mptsc.discretize import zoh
 from mptsc.errors import ConfigError
-from mptsc.input_rate import input_rate_form
+from mptsc.input_rate import InputRateModel, input_rate_form
 from mptsc.inputs import equidistant_inputs
 from mptsc.kernel import ControllerTables, assemble_tables, new_workspace, select_index
 from mptsc.kernel_lanes import load_lane, new_lane_tables, new_lane_workspace, select_lanes
-from mptsc.prediction import prediction_matrices, ramp_then_hold
+from mptsc.prediction import PredictionMode, prediction_matrices, ramp_then_hold
 from plant_models.valve import valve_coil_current, valve_position, valve_step
 from plant_models.valve_lanes import valve_lane_workspace, valve_step_lanes
 from tuning.sim.estimator import build_observer
@@ -566,7 +566,7 @@ class LoopSetup:
     active: np.ndarray  # rows of the Q factor
     r: float
     n_points: int
-    prediction: str
+    prediction: PredictionMode
     u_min: float
     u_max: float
     obs_Phi: np.ndarray
@@ -596,7 +596,8 @@ class LoopSetup:
         return len(self.ctrl_models)
 
 
-def _controller_form(A: np.ndarray, B: np.ndarray, input_rate: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, object]:
+def _controller_form(A: np.ndarray, B: np.ndarray,
+                     input_rate: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray, InputRateModel]:
     """(ctrl_A, ctrl_B, eq1, input-rate form) of the model A (p, p), B (p,)."""
     aug = input_rate_form(A, B)
     eq_plant = aug.equilibrium(1.0)  # [x (p), u_ss]

@@ -15,6 +15,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Mapping
 from datetime import UTC, datetime
 from pathlib import Path
+from types import ModuleType
 
 import numpy as np
 
@@ -33,7 +34,7 @@ VALVE_UNITS: dict[str, str] = {"x_ref": "%", "x1": "%", "u": "%", "i_coil": "A"}
 MDF_VERSION = "4.10"
 
 
-def _asammdf():
+def _asammdf() -> ModuleType:
     try:
         import asammdf
     except ImportError:  # pragma: no cover - depends on the installation

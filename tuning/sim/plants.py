@@ -30,7 +30,7 @@ from tuning.sim.closed_loop import (
     linear_params,
     make_setup,
 )
-from tuning.sim.config import SimConfig
+from tuning.sim.config import Scenario, SimConfig
 from tuning.sim.scenarios import Perturbation
 
 __all__ = ["LinearPlant", "ValvePlant", "controller_model", "controller_models", "loop_setup", "make_plant"]
@@ -47,7 +47,7 @@ class LinearPlant:
     kind: str = "linear"
     plant_kind: int = PLANT_LINEAR
 
-    def params(self, scenario, pert: Perturbation) -> np.ndarray:
+    def params(self, scenario: Scenario, pert: Perturbation) -> np.ndarray:
         """ZOH parameter vector; "friction" scales the damping a0, "spring" a1, "pressure" the
         gain b0."""
         A = self.A.copy()
@@ -73,7 +73,7 @@ class ValvePlant:
     kind: str = "valve"
     plant_kind: int = PLANT_VALVE
 
-    def params(self, scenario, pert: Perturbation) -> np.ndarray:
+    def params(self, scenario: Scenario, pert: Perturbation) -> np.ndarray:
         """Valve parameter vector at the scenario's supply pressure (default the file's),
         friction, spring and pressure scaled by *pert*."""
         vcfg = self.valve_cfg

@@ -13,6 +13,8 @@ from typing import Protocol
 
 import numpy as np
 
+from tuning.sim.config import Scenario
+
 
 def noise_seed(run_seed: int, candidate_id: str, scenario_index: int, scenario_seed: int) -> int:
     text = f"{run_seed}/{candidate_id}/{scenario_index}/{scenario_seed}".encode()
@@ -57,7 +59,7 @@ class Plant(Protocol):
     plant_kind: int  # tuning.sim.closed_loop.PLANT_*
     dt: float  # sample time [s]
 
-    def params(self, scenario, pert: Perturbation) -> np.ndarray:
+    def params(self, scenario: Scenario, pert: Perturbation) -> np.ndarray:
         """Parameter vector of the compiled plant step for *scenario* (shape (P,))."""
 
     def start_input(self, state: np.ndarray | None, x1: float, u_ss_gain: float) -> float:

@@ -29,7 +29,7 @@ from tuning.sim.closed_loop import (
     simulate,
     stack_tables,
 )
-from tuning.sim.config import SimConfig
+from tuning.sim.config import Scenario, SimConfig
 from tuning.sim.metrics import MetricSettings, penalty_metrics, step_metrics
 from tuning.sim.plants import loop_setup, make_plant
 from tuning.sim.scenarios import Perturbation, noise_seed
@@ -83,24 +83,24 @@ class SimModel:
         self.dt = float(self.setup.dt)
 
     # ------------------------------------------------------------------ scenarios
-    def scenario_table(self) -> list:
+    def scenario_table(self) -> list[Scenario]:
         """Train scenarios followed by validation scenarios (bench ``scenario_id`` = index)."""
         return list(self.cfg.scenarios.train) + list(self.cfg.scenarios.validation)
 
-    def scenarios(self, which: str) -> list:
+    def scenarios(self, which: str) -> list[Scenario]:
         """The config's ``"train"`` or ``"validation"`` scenarios."""
         if which not in ("train", "validation"):
             raise ValueError(f"which: expected 'train' or 'validation', got {which!r}")
         return list(self.cfg.scenarios.train if which == "train" else self.cfg.scenarios.validation)
 
-    def scenario_id(self, scenario) -> int:
+    def scenario_id(self, scenario: Scenario) -> int:
         """Index of *scenario* in :meth:`scenario_table` (compared by value)."""
         for i, s in enumerate(self.scenario_table()):
             if s == scenario:
                 return i
         raise ValueError(f"scenario {getattr(scenario, 'name', scenario)!r} is not in the bench's scenario table")
 
-    def n_steps(self, scenario) -> int:
+    def n_steps(self, scenario: Scenario) -> int:
         """Recorded samples of *scenario* (duration / dt)."""
         return int(round(scenario.duration_s / self.dt))
 
@@ -109,18 +109,18 @@ class SimModel:
         return int(round(self.cfg.scenarios.pre_roll_s / self.dt))
 
     # ------------------------------------------------------------------ one run
-    def plant_params(self, scenario, pert: Perturbation | None = None) -> np.ndarray:
+    def plant_params(self, scenario: Scenario, pert: Perturbation | None = None) -> np.ndarray:
         """The plant parameter vector of *scenario* (noise zeroed unless ``sensor_noise``)."""
         p = np.array(self.plant.params(scenario, pert or Perturbation()), dtype=np.float64)
         if not self.sensor_noise:
             p[_noise_index(self.plant.kind)] = 0.0
         return p
 
-    def seed(self, candidate_id: str, scenario_index: int, scenario) -> int:
+    def seed(self, candidate_id: str, scenario_index: int, scenario: Scenario) -> int:
         """Noise seed of (candidate, scenario), as the simulation evaluator derives it."""
         return noise_seed(self.run_seed, candidate_id, scenario_index, scenario.seed)
 
-    def prepare(self, params: dict, scenario, seed: int) -> Prepared:
+    def prepare(self, params: dict[str, float], scenario: Scenario, seed: int) -> Prepared:
         """Loop arguments for *params* (q11, q22, zeta, lambda, t_p) on *scenario*.
 
         Raises:
@@ -150,8 +150,8 @@ class SimModel:
                         float(scenario.target), self.pre_roll_steps(), self.n_steps(scenario),
                         float(feedforward(setup, scenario.start)), float(feedforward(setup, scenario.target)))
 
-    def simulate(self, params: dict, scenario, candidate_id: str = "bench", scenario_index: int = 0,
-                 seed: int | None = None) -> dict[str, Any]:
+    def simulate(self, params: dict[str, float], scenario: Scenario, candidate_id: str = "bench",
+                 scenario_index: int = 0, seed: int | None = None) -> dict[str, Any]:
         """Run *params* on *scenario* with tuning's one-call compiled loop.
 
         Returns:
@@ -182,7 +182,7 @@ class SimModel:
         }
 
     # ------------------------------------------------------------------ metrics
-    def scenario_metrics(self, trace: dict[str, np.ndarray] | None, scenario) -> tuple[np.ndarray, bool]:
+    def scenario_metrics(self, trace: dict[str, np.ndarray] | None, scenario: Scenario) -> tuple[np.ndarray, bool]:
         """tuning.sim.metrics.step_metrics of one trace (x1, u); ``None`` or a bad trace gives
         the penalty metrics and ``False``."""
         if trace is None:
@@ -193,6 +193,6 @@ class SimModel:
             m = penalty_metrics(scenario.duration_s, scenario.target - scenario.start, self.settings)
         return m, ok
 
-    def penalty(self, scenario) -> np.ndarray:
+    def penalty(self, scenario: Scenario) -> np.ndarray:
         """Penalty metrics of a failed run on *scenario*."""
         return penalty_metrics(scenario.duration_s, scenario.target - scenario.start, self.settings)
