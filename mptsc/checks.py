@@ -27,7 +27,7 @@ def finite_array(name: str, value: object, shape: tuple[int | None, ...] | None 
 def finite_scalar(name: str, value: object) -> float:
     """Return ``value`` as a finite float."""
     try:
-        number = float(value)  # type: ignore[arg-type]
+        number = float(value)  # type: ignore[arg-type]  # any object: float() raises TypeError for a non-number, caught below
     except (TypeError, ValueError):
         raise ValueError(f"{name}: not a number ({value!r})") from None
     if not math.isfinite(number):

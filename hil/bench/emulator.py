@@ -20,7 +20,9 @@ from hil.bench.linear_engine import LinearModelEngine
 from hil.bench.sliced_loop import run_safe, run_slice
 from hil.config.ident import BenchSettings
 from plant_models.valve import valve_position, valve_set_safe
+from tuning.search.config import TuneConfig
 from tuning.sim.closed_loop import initial_xhat
+from tuning.sim.config import Scenario
 from tuning.sim.sim_model import Prepared, SimModel
 
 #: the emulated plants of :func:`make_engine` (``[bench] plant`` of the emulator config)
@@ -43,7 +45,7 @@ class ValveBenchEngine(BenchEngine):
             raise ValueError(f"plant.kind: the bench emulator runs the valve, got {model.plant.kind!r}")
         super().__init__(model, settings, safe_settle_s=safe_settle_s)
 
-    def _start(self, prep: Prepared, scenario, seed: int) -> None:
+    def _start(self, prep: Prepared, scenario: Scenario, seed: int) -> None:
         s = self.model.setup
         u_ctrl = prep.u0 - prep.ff_start  # the controller's input (the valve gets u + ff)
         self._xhat = initial_xhat(s.obs_Phi.shape[0], s.eq1, bool(s.input_rate), prep.start,
@@ -51,7 +53,7 @@ class ValveBenchEngine(BenchEngine):
         self._carry = np.array([u_ctrl, valve_position(prep.state), 0.0], dtype=np.float64)  # u, y, v_prev
 
     def _slice(self, k0: int, k1: int) -> int:
-        prep = self._prep
+        prep = self._experiment()
         s = self.model.setup
         o = self._out
         return run_slice(
@@ -65,7 +67,7 @@ class ValveBenchEngine(BenchEngine):
         )
 
     def _settle_safe(self, n: int) -> dict[str, np.ndarray]:
-        prep = self._prep
+        prep = self._experiment()
         valve_set_safe(prep.state, True)
         x = np.zeros(n)
         a = np.zeros(n)
@@ -74,10 +76,10 @@ class ValveBenchEngine(BenchEngine):
         return {"x1": x, "i_coil": a}
 
     def _plant_state(self) -> np.ndarray:
-        return self._prep.state
+        return self._experiment().state
 
 
-def make_engine(tuning_cfg: object, settings: BenchSettings, *, safe_settle_s: float = 0.05,
+def make_engine(tuning_cfg: TuneConfig, settings: BenchSettings, *, safe_settle_s: float = 0.05,
                 plant: str = "valve") -> BenchEngine:
     """Engine for a validated tuning config with the bench *settings*: *plant* ``"valve"`` (the
     config's simulated valve, :class:`ValveBenchEngine`) or ``"linear_model"`` (the controller's

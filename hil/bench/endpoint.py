@@ -365,7 +365,9 @@ class BenchEndpoint:
         return [self.codec.encode(Offset.PARAM_ACK, param_index=idx, **{name: value})]
 
     def _bench_params(self) -> BenchParams:
-        q11, q22, zeta, lam, t_p, sc = self._params
+        written = [v for v in self._params if v is not None]
+        assert len(written) == len(self._params)  # ARMED: every parameter written
+        q11, q22, zeta, lam, t_p, sc = written
         return BenchParams(float(q11), float(q22), float(zeta), float(lam), float(t_p), int(sc))
 
     def _on_start(self, fr: Frame, sid: int, now: float) -> list[can.Message]:

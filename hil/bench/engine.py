@@ -26,6 +26,7 @@ from hil.errors import EngineError
 from hil.protocol.codec import Limit, Outcome
 from hil.protocol.params import BenchParams
 from hil.protocol.record import MAX_SAMPLES
+from tuning.sim.config import Scenario
 from tuning.sim.sim_model import Prepared, SimModel
 
 CHANNELS = ("x_ref", "x1", "u", "i_coil")
@@ -83,7 +84,7 @@ class BenchEngine:
         self._n_experiments = 0
 
     # ------------------------------------------------------------------ the plant's part
-    def _start(self, prep: Prepared, scenario, seed: int) -> None:
+    def _start(self, prep: Prepared, scenario: Scenario, seed: int) -> None:
         raise NotImplementedError
 
     def _slice(self, k0: int, k1: int) -> int:
@@ -95,6 +96,12 @@ class BenchEngine:
     def _plant_state(self) -> np.ndarray:
         """The plant's state now (kept as ``final_state`` when an experiment ends)."""
         raise NotImplementedError
+
+    def _experiment(self) -> Prepared:
+        """The running experiment's loop arguments (for the plant's part above)."""
+        if self._prep is None:
+            raise EngineError("no experiment running")
+        return self._prep
 
     # ------------------------------------------------------------------ shared
     def warm_up(self) -> None:
@@ -111,7 +118,7 @@ class BenchEngine:
         self.safe_trace = None
         self.final_state = None
 
-    def _next_seed(self, scenario) -> int:
+    def _next_seed(self, scenario: Scenario) -> int:
         # a new noise stream per experiment (a real sensor never repeats its noise)
         self._n_experiments += 1
         return (int(scenario.seed) * 1_000_003 + self._n_experiments) & 0x7FFFFFFF

@@ -25,9 +25,13 @@ controller/observer/model option the C code does not know that is set to a non-d
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from pathlib import Path
+from typing import SupportsInt
 
 import numpy as np
+import numpy.typing as npt
+from pydantic import BaseModel
 
 from hil.config.emulator import EmulatorConfig, load_emulator_config
 from hil.config.ident import ident_config_hash
@@ -63,7 +67,7 @@ class UnsupportedConfig(ValueError):
     """The config uses an option the C bench lacks (message lists them)."""
 
 
-def _non_default(model: object, name: str) -> bool:
+def _non_default(model: BaseModel, name: str) -> bool:
     field = type(model).model_fields[name]
     value = getattr(model, name)
     default = field.get_default(call_default_factory=True)
@@ -100,14 +104,14 @@ def _hex(value: float) -> str:
     return v.hex()
 
 
-def _array(values: np.ndarray) -> str:
+def _array(values: npt.ArrayLike) -> str:
     a = np.asarray(values, dtype=float)
     if a.ndim == 1:
         return "{" + ", ".join(_hex(v) for v in a) + "}"
     return "{" + ", ".join(_array(row) for row in a) + "}"
 
 
-def _int_array(values: object) -> str:
+def _int_array(values: Iterable[SupportsInt]) -> str:
     return "{" + ", ".join(str(int(v)) for v in values) + "}"
 
 

@@ -41,6 +41,7 @@ from tuning.sim.closed_loop import (
     mptsc_decision,
     observer_update,
 )
+from tuning.sim.config import Scenario
 from tuning.sim.sim_model import Prepared, SimModel
 
 
@@ -112,13 +113,13 @@ class LinearModelEngine(BenchEngine):
         self._hold_gain = float(input_rate_form(s.model_A, s.model_B).equilibrium(1.0)[-1])
         self._x = np.zeros(self._pm)
 
-    def _noise_std(self, scenario) -> float:
+    def _noise_std(self, scenario: Scenario) -> float:
         """The sensor noise [%]: the config plant's (valve or linear) sensor noise, as the C
         bench's export takes it (0 with the noise off)."""
         index = LINEAR_NOISE_INDEX if self.model.plant.kind == "linear" else P_NOISE_PCT
         return float(self.model.plant_params(scenario)[index])
 
-    def _start(self, prep: Prepared, scenario, seed: int) -> None:
+    def _start(self, prep: Prepared, scenario: Scenario, seed: int) -> None:
         s = self.model.setup
         d = prep.start - float(s.x_op)
         self._x = np.array([d * float(s.eq1[i]) for i in range(self._pm)], dtype=np.float64)
@@ -132,7 +133,7 @@ class LinearModelEngine(BenchEngine):
         self._noise = std * np.random.default_rng(seed).standard_normal(total) if std > 0.0 else np.zeros(total)
 
     def _slice(self, k0: int, k1: int) -> int:
-        prep = self._prep
+        prep = self._experiment()
         s = self.model.setup
         o = self._out
         return run_linear_slice(

@@ -109,17 +109,7 @@ def make_evaluator(config: Campaign | str | Path, run_dir: str | Path | None = N
 
     ev = HilEvaluator(SimModel(tcfg, sensor_noise=hil.bench_settings.sensor_noise, run_seed=tcfg.algorithm.seed), pool,
                       settings=hil.bench_settings, screen=hil.screen, run_dir=rd, on_first_run=start_logging)
-    close = ev.close
-
-    def close_all() -> None:
-        try:
-            close()
-        finally:
-            for lg in logger:
-                lg.stop()
-
-    ev.close = close_all  # type: ignore[method-assign]
-    ev.frame_loggers = logger  # type: ignore[attr-defined]
+    ev.frame_loggers = logger  # close() stops them
     return ev
 
 
@@ -152,7 +142,7 @@ def run_campaign(path: str | Path, out: str | Path | None = None, *, resume: boo
             _clear_hil_files(out_dir)
         if resume and (out_dir / "experiments.sqlite").exists():
             j = Journal(out_dir)
-            ev.resumed_interrupted = j.close_stale()  # type: ignore[attr-defined]
+            ev.resumed_interrupted = j.close_stale()
             j.close()
         return run_tune(tcfg, out_dir, resume=resume, force=force, quiet=quiet, evaluator=ev)
     finally:

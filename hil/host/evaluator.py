@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Sequence
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
@@ -29,6 +29,9 @@ from hil.protocol.params import BenchParams
 from tuning.search.evaluator import Candidate, EvaluationResult, OnChunk, Status
 from tuning.sim.metrics import score
 from tuning.sim.sim_model import SimModel
+
+if TYPE_CHECKING:
+    from hil.host.can_log import FrameLogger
 
 
 def float32_params(params: dict[str, float]) -> dict[str, float]:
@@ -55,7 +58,7 @@ def screen_trace(trace: dict[str, Any], position_limit: float, current_limit: fl
 
 def result_from_metrics(
     cfg: Any, per_candidate: Sequence[np.ndarray], statuses: Sequence[Status], ids: Sequence[str],
-    wall_s: Sequence[float], workers: Sequence[str],
+    wall_s: Sequence[float] | np.ndarray, workers: Sequence[str],
 ) -> EvaluationResult:
     """F, G of (S, 6) per-scenario metrics of each candidate, scored as the simulation
     evaluator scores them; CANDIDATE_FAULT / SCREENED_OUT get the violation penalty."""
@@ -96,6 +99,10 @@ class HilEvaluator:
         self.preflight_info: list[dict[str, Any]] | None = None
         self.screened_out = 0
         self.attempt_log: list[tuple[str, str, str]] = []
+        #: the campaign's CAN frame loggers (:func:`hil.host.campaign.make_evaluator`), stopped by close()
+        self.frame_loggers: list[FrameLogger] = []
+        #: attempts a resumed campaign found STARTED and marked INTERRUPTED
+        self.resumed_interrupted = 0
 
     @property
     def journal(self) -> Journal | None:
@@ -127,11 +134,15 @@ class HilEvaluator:
         return self._evaluate(list(candidates), self.sim.scenarios(which), on_chunk)
 
     def close(self) -> None:
-        """Close the benches' runners and the journal."""
-        self.pool.close()
-        if self._journal is not None:
-            self._journal.close()
-            self._journal = None
+        """Close the benches' runners and the journal; stop the frame loggers."""
+        try:
+            self.pool.close()
+            if self._journal is not None:
+                self._journal.close()
+                self._journal = None
+        finally:
+            for lg in self.frame_loggers:
+                lg.stop()
 
     # ------------------------------------------------------------------ internals
     def _screen(self, cand: Candidate, scen: list, index_of: list[int]) -> str | None:
@@ -162,8 +173,9 @@ class HilEvaluator:
 
         def emit(pos: int) -> None:
             if on_chunk is not None:
-                on_chunk([pos], result_from_metrics(self.cfg, [per[pos]], [status[pos]], [cands[pos].id],
-                                                    [wall[pos]], [worker[pos]]))
+                m, st = per[pos], status[pos]
+                assert m is not None and st is not None  # set before every emit
+                on_chunk([pos], result_from_metrics(self.cfg, [m], [st], [cands[pos].id], [wall[pos]], [worker[pos]]))
 
         for pos, c in enumerate(cands):
             if not all(np.isfinite(float(v)) for v in c.params.values()):
@@ -214,4 +226,7 @@ class HilEvaluator:
             if self.preflight_info is None:
                 self.preflight()
             self.pool.run(jobs, on_done)
-        return result_from_metrics(self.cfg, per, status, [c.id for c in cands], wall, worker)  # type: ignore[arg-type]
+        per_done = [m for m in per if m is not None]
+        status_done = [st for st in status if st is not None]
+        assert len(per_done) == len(status_done) == n  # pool.run returns when every job is done
+        return result_from_metrics(self.cfg, per_done, status_done, [c.id for c in cands], wall, worker)

@@ -26,6 +26,7 @@ import time
 from dataclasses import dataclass
 from datetime import UTC, datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -124,7 +125,8 @@ class Journal:
                 path = self.run_dir / "experiments" / f"{stem}.npz"
                 n = len(channels["x1"])
                 tmp = path.with_suffix(".tmp.npz")
-                np.savez(tmp, t=np.arange(n) * dt, **{k: np.asarray(v) for k, v in channels.items()})
+                arrays: dict[str, Any] = {k: np.asarray(v) for k, v in channels.items()}
+                np.savez(tmp, t=np.arange(n) * dt, **arrays)
                 tmp.replace(path)
                 written.append(f"experiments/{stem}.npz")
             if "mf4" in self.measurement_formats:

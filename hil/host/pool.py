@@ -43,7 +43,7 @@ class ThreadBenchPool:
 
     def preflight(self) -> list[dict[str, Any]]:
         """Pre-flight every bench (in parallel); the first failure is raised."""
-        out: list[dict[str, Any] | BaseException] = [None] * len(self.runners)  # type: ignore[list-item]
+        out: list[dict[str, Any] | BaseException | None] = [None] * len(self.runners)
 
         def one(i: int) -> None:
             try:
@@ -56,10 +56,13 @@ class ThreadBenchPool:
             t.start()
         for t in threads:
             t.join()
+        infos: list[dict[str, Any]] = []
         for o in out:
             if isinstance(o, BaseException):
                 raise o
-        return out  # type: ignore[return-value]
+            assert o is not None  # every thread stored its answer or its error
+            infos.append(o)
+        return infos
 
     def run(self, jobs: Sequence[CandidateJob], on_done: OnDone) -> None:
         """Run *jobs* (each bench one at a time); returns when all are done."""

@@ -32,7 +32,7 @@ class _BenchActorImpl:
         except ValueError as exc:  # the bus does not open: reported by preflight, not as a dead actor
             self.init_error = str(exc)
 
-    def _need_runner(self):
+    def _need_runner(self) -> BenchRunner:
         if self.runner is None:
             raise BenchUnreachable(f"bench {self.name}: {self.init_error}")
         return self.runner

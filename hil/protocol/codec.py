@@ -282,4 +282,5 @@ class Codec:
             sig = msg_def.decode(bytes(msg.data), decode_choices=False, scaling=False)
         except Exception as exc:
             raise FrameError(f"cannot decode {offset.name}: {exc}") from exc
+        assert isinstance(sig, dict)  # decode_containers=False (and the bench's DBC has no container)
         return Frame(offset, dict(sig), msg.timestamp)

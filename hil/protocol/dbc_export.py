@@ -20,6 +20,7 @@ from pathlib import Path
 import cantools
 from cantools.database.can import Bus, Database
 
+from hil.errors import ProtocolError
 from hil.protocol.codec import Codec, dbc_text
 
 
@@ -35,6 +36,8 @@ def absolute_database(base_id: int) -> Database:
     """
     _check_base_id(base_id)
     db = cantools.database.load_string(dbc_text(), database_format="dbc", strict=True)
+    if not isinstance(db, Database):  # pragma: no cover - dbc always gives a CAN db
+        raise ProtocolError("bench.dbc did not load as a CAN database")
     for msg in db.messages:
         msg.frame_id = base_id + msg.frame_id
     _set_comment(db, f"MPTSC test-bench protocol for the bench at base id 0x{base_id:X}: frame ids are absolute "

@@ -49,7 +49,8 @@ class BenchParams:
         missing = [n for n in MPTSC_PARAMETERS if n not in params]
         if missing:
             raise ValueError(f"params.{missing[0]}: missing")
-        return cls(*(float(params[n]) for n in MPTSC_PARAMETERS), scenario_id=int(scenario_id))
+        q11, q22, zeta, lam, t_p = (float(params[n]) for n in MPTSC_PARAMETERS)
+        return cls(q11, q22, zeta, lam, t_p, scenario_id=int(scenario_id))
 
     def as_params(self) -> dict[str, float]:
         """The parameters as a dict keyed by :data:`mptsc.parameters.MPTSC_PARAMETERS`."""

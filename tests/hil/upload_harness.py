@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+from typing import Unpack
+
 import numpy as np
 
 from hil.errors import ForeignFrame, FrameError
 from hil.protocol.codec import Codec, Offset
 from hil.protocol.record import SAMPLE_RATE_HZ, encode_record
-from hil.protocol.upload import UploadReceiver, UploadSender
+from hil.protocol.upload import UploadOptions, UploadReceiver, UploadSender
 from tests.hil.faulty_bus import FaultInjector
 
 
@@ -24,13 +26,13 @@ def make_record(n: int, seed: int = 0) -> bytes:
 
 def lossy_transfer(
     record: bytes, n_samples: int, up: FaultInjector, down: FaultInjector, *,
-    session_id: int = 0x1234_5678, codec: Codec | None = None, **rx_kwargs: object,
+    session_id: int = 0x1234_5678, codec: Codec | None = None, **rx_kwargs: Unpack[UploadOptions],
 ) -> UploadReceiver:
     """Run sender and receiver against each other through injectors (simulated
     time, no bus): *up* = host->bench channel, *down* = bench->host."""
     c = codec or Codec()
     sender = UploadSender(c, record, n_samples)
-    rx = UploadReceiver(c, session_id, **rx_kwargs)  # type: ignore[arg-type]
+    rx = UploadReceiver(c, session_id, **rx_kwargs)
     now = 0.0
     to_bench = up.apply_all(rx.start(now))
     to_host: list = []

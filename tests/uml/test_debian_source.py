@@ -13,8 +13,9 @@ import pytest
 
 SCRIPT = Path(__file__).resolve().parent / "debian_source.py"
 _spec = importlib.util.spec_from_file_location("debian_source", SCRIPT)
+assert _spec is not None and _spec.loader is not None
 ds = importlib.util.module_from_spec(_spec)
-_spec.loader.exec_module(ds)  # type: ignore[union-attr]
+_spec.loader.exec_module(ds)
 
 KEY = "/usr/share/keyrings/debian-archive-keyring.gpg"
 
