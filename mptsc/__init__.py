@@ -26,7 +26,19 @@ _LAZY = {
     "fit_percent": "mptsc.fit",
 }
 
-__all__ = sorted(_LAZY)
+# the names of _LAZY, sorted; a literal so that static tools see the TYPE_CHECKING imports as exported
+__all__ = [
+    "ControllerTables",
+    "InputRateModel",
+    "LqrController",
+    "LuenbergerObserver",
+    "TrajectorySetController",
+    "equidistant_inputs",
+    "fit_percent",
+    "input_rate_form",
+    "lqr_gain",
+    "prediction_matrices",
+]
 
 if TYPE_CHECKING:  # pragma: no cover
     from mptsc.controller import TrajectorySetController

@@ -15,7 +15,7 @@ def finite_array(name: str, value: object, shape: tuple[int | None, ...] | None 
         raise ValueError(f"{name}: not a numeric array ({exc})") from None
     if shape is not None:
         if array.ndim != len(shape) or any(
-            want is not None and have != want for have, want in zip(array.shape, shape)
+            want is not None and have != want for have, want in zip(array.shape, shape, strict=True)
         ):
             want_text = "(" + ", ".join("?" if s is None else str(s) for s in shape) + ")"
             raise ValueError(f"{name}: expected shape {want_text}, got {array.shape}")

@@ -209,16 +209,16 @@ def float32_choice(t32: Mapping[str, np.ndarray], x: np.ndarray, x_f: np.ndarray
     costs = np.zeros(inputs.shape, dtype=F32)
     violation = np.zeros(inputs.shape, dtype=F32)
     bounded = np.flatnonzero(np.isfinite(t32["x_min"]) | np.isfinite(t32["x_max"]))
-    for l in range(phi.shape[0]):
+    for point in range(phi.shape[0]):
         square = np.zeros(inputs.shape, dtype=F32)
         for q in range(factor.shape[0]):
-            e = z[l, q] + inputs * gamma_f[l, q]
+            e = z[point, q] + inputs * gamma_f[point, q]
             square = square + e * e
-        crossed = ((b[l, 0] - xfs[0]) + inputs * gamma[l, 0]) * side < 0
+        crossed = ((b[point, 0] - xfs[0]) + inputs * gamma[point, 0]) * side < 0
         w = np.where(crossed, zeta, F32(1.0)).astype(F32)
-        costs = costs + weights[l] * (w * square + r * inputs * inputs)
+        costs = costs + weights[point] * (w * square + r * inputs * inputs)
         for i in bounded:
-            xh = b[l, i] + inputs * gamma[l, i]
+            xh = b[point, i] + inputs * gamma[point, i]
             violation = violation + np.maximum(
                 F32(0.0), np.maximum(xh - t32["x_max"][i], t32["x_min"][i] - xh)
             )

@@ -158,19 +158,19 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
     zeta = tables.zeta
 
     safe = True
-    for l in range(n_p):
+    for point in range(n_p):
         for i in range(p):
             s = 0.0
             for k in range(p):
-                s += phi[l, i, k] * x[k]
-            b[l, i] = s
-            if not (abs(s) + tables.reach[l, i] < _SAFE_MAGNITUDE):
+                s += phi[point, i, k] * x[k]
+            b[point, i] = s
+            if not (abs(s) + tables.reach[point, i] < _SAFE_MAGNITUDE):
                 safe = False
         for q in range(m):
             s = 0.0
             for k in range(p):
-                s += factor[q, k] * (b[l, k] - x_f[k])
-            z[l, q] = s
+                s += factor[q, k] * (b[point, k] - x_f[k])
+            z[point, q] = s
 
     n_b = tables.bounded.shape[0]
     boxed = safe and n_b > 0
@@ -192,16 +192,16 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
         violation[j] = 0.0
         u = inputs[j]
         effort[j] = r * u * u  # the same (r u) u as at every point: hoisted, not reordered
-    for l in range(n_p):
-        weight = tables.weights[l]
-        a0 = b[l, 0] - x_ref
-        g0 = gamma[l, 0]
+    for point in range(n_p):
+        weight = tables.weights[point]
+        a0 = b[point, 0] - x_ref
+        g0 = gamma[point, 0]
         if m == 1:
             # One weighted state (the paper's Q = diag(q11, 0, ...)): one fused pass with the
             # operations, and their order, of the general path below (0 + e0² is e0² exactly,
             # e0² >= +0 or NaN).
-            z0 = z[l, 0]
-            h0 = gamma_f[l, 0]
+            z0 = z[point, 0]
+            h0 = gamma_f[point, 0]
             for j in range(n_u):
                 u = inputs[j]
                 e0 = z0 + u * h0
@@ -210,10 +210,10 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
         elif m == 2:
             # The tuner's case (q11, q22): one fused pass with the operations, and their
             # order, of the general path below (e0² + e1², then the weighting).
-            z0 = z[l, 0]
-            h0 = gamma_f[l, 0]
-            z1 = z[l, 1]
-            h1 = gamma_f[l, 1]
+            z0 = z[point, 0]
+            h0 = gamma_f[point, 0]
+            z1 = z[point, 1]
+            h1 = gamma_f[point, 1]
             for j in range(n_u):
                 u = inputs[j]
                 e0 = z0 + u * h0
@@ -222,12 +222,12 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
                 costs[j] += weight * (w * (e0 * e0 + e1 * e1) + effort[j])
         elif m == 3:
             # Three weighted rows: fused, same operations and order as the general path.
-            z0 = z[l, 0]
-            h0 = gamma_f[l, 0]
-            z1 = z[l, 1]
-            h1 = gamma_f[l, 1]
-            z2 = z[l, 2]
-            h2 = gamma_f[l, 2]
+            z0 = z[point, 0]
+            h0 = gamma_f[point, 0]
+            z1 = z[point, 1]
+            h1 = gamma_f[point, 1]
+            z2 = z[point, 2]
+            h2 = gamma_f[point, 2]
             for j in range(n_u):
                 u = inputs[j]
                 e0 = z0 + u * h0
@@ -238,14 +238,14 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
         elif m == 4:
             # Four weighted rows (the paper study's diagonal Q): fused, same operations and
             # order as the general path (((e0² + e1²) + e2²) + e3²).
-            z0 = z[l, 0]
-            h0 = gamma_f[l, 0]
-            z1 = z[l, 1]
-            h1 = gamma_f[l, 1]
-            z2 = z[l, 2]
-            h2 = gamma_f[l, 2]
-            z3 = z[l, 3]
-            h3 = gamma_f[l, 3]
+            z0 = z[point, 0]
+            h0 = gamma_f[point, 0]
+            z1 = z[point, 1]
+            h1 = gamma_f[point, 1]
+            z2 = z[point, 2]
+            h2 = gamma_f[point, 2]
+            z3 = z[point, 3]
+            h3 = gamma_f[point, 3]
             for j in range(n_u):
                 u = inputs[j]
                 e0 = z0 + u * h0
@@ -258,8 +258,8 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
             for j in range(n_u):
                 square[j] = 0.0
             for q in range(m):
-                zq = z[l, q]
-                hq = gamma_f[l, q]
+                zq = z[point, q]
+                hq = gamma_f[point, q]
                 for j in range(n_u):
                     e = zq + inputs[j] * hq
                     square[j] += e * e
@@ -267,7 +267,7 @@ def evaluate_candidates(tables, x, x_f, work):  # pragma: no cover - compiled
                 u = inputs[j]
                 w = zeta if (a0 + u * g0) * side < 0.0 else 1.0
                 costs[j] += weight * (w * square[j] + effort[j])
-        if boxed and l == n_p - 1:
+        if boxed and point == n_p - 1:
             # Candidates inside the interval are feasible (0), finite ones beyond its outer
             # ends are not (+inf); the others (within rounding of an end, or not finite) are
             # in the band. counts = number inside + 2^32 number in the band.
@@ -302,10 +302,10 @@ def _checked_violation(tables, b, violation):  # pragma: no cover - compiled
     inputs = tables.inputs
     n_p, p = gamma.shape
     n_u = inputs.shape[0]
-    for l in range(n_p):
+    for point in range(n_p):
         for i in range(p):
-            bl = b[l, i]
-            g = gamma[l, i]
+            bl = b[point, i]
+            g = gamma[point, i]
             lo = tables.x_min[i]
             hi = tables.x_max[i]
             for j in range(n_u):
@@ -328,11 +328,11 @@ def _summed_violation(tables, b, violation):  # pragma: no cover - compiled
     n_u = inputs.shape[0]
     for j in range(n_u):
         violation[j] = 0.0
-    for l in range(n_p):
+    for point in range(n_p):
         for n in range(tables.bounded.shape[0]):
             i = tables.bounded[n]
-            bl = b[l, i]
-            g = gamma[l, i]
+            bl = b[point, i]
+            g = gamma[point, i]
             lo = tables.x_min[i]
             hi = tables.x_max[i]
             for j in range(n_u):
@@ -372,14 +372,14 @@ def _feasible_interval(gamma, x_min, x_max, bounded, b):  # pragma: no cover - c
     scale_max = 0.0  # max 1/|γ|
     scale_min = math.inf  # min 1/|γ|
     derived = True
-    for l in range(n_p):
+    for point in range(n_p):
         for n in range(bounded.shape[0]):
             i = bounded[n]
             lo = x_min[i]
             hi = x_max[i]
             derived &= lo <= hi
-            bl = b[l, i]
-            g = gamma[l, i]
+            bl = b[point, i]
+            g = gamma[point, i]
             if g == 0.0:
                 # x̂ = b + (±0) == b for every finite u: all inside or all outside.
                 if not (lo <= bl and bl <= hi):

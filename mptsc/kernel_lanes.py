@@ -101,15 +101,15 @@ def load_lane(lanes, c, tables):  # pragma: no cover - compiled
     ``c``: every table, the input set and the bounds."""
     n_p, p = tables.gamma.shape
     m = tables.factor.shape[0]
-    for l in range(n_p):
+    for point in range(n_p):
         for i in range(p):
             for k in range(p):
-                lanes.phi[l, i, k, c] = tables.phi[l, i, k]
-            lanes.gamma[l, i, c] = tables.gamma[l, i]
-            lanes.reach[l, i, c] = tables.reach[l, i]
+                lanes.phi[point, i, k, c] = tables.phi[point, i, k]
+            lanes.gamma[point, i, c] = tables.gamma[point, i]
+            lanes.reach[point, i, c] = tables.reach[point, i]
         for q in range(m):
-            lanes.gamma_f[l, q, c] = tables.gamma_f[l, q]
-        lanes.weights[l, c] = tables.weights[l]
+            lanes.gamma_f[point, q, c] = tables.gamma_f[point, q]
+        lanes.weights[point, c] = tables.weights[point]
     for q in range(m):
         for k in range(p):
             lanes.factor[q, k, c] = tables.factor[q, k]
@@ -151,26 +151,26 @@ def _free_response(lanes, x, x_f, work):  # pragma: no cover - compiled
     m = factor.shape[0]
     for c in range(n_l):
         safe[c] = True
-    for l in range(n_p):
+    for point in range(n_p):
         for i in range(p):
-            bl = b[l, i]
+            bl = b[point, i]
             for c in range(n_l):
                 bl[c] = 0.0
             for k in range(p):
-                ph = phi[l, i, k]
+                ph = phi[point, i, k]
                 xk = x[k]
                 for c in range(n_l):
                     bl[c] += ph[c] * xk[c]
-            rl = reach[l, i]
+            rl = reach[point, i]
             for c in range(n_l):
                 safe[c] &= abs(bl[c]) + rl[c] < _SAFE_MAGNITUDE
         for q in range(m):
-            zq = z[l, q]
+            zq = z[point, q]
             for c in range(n_l):
                 zq[c] = 0.0
             for k in range(p):
                 f = factor[q, k]
-                bk = b[l, k]
+                bk = b[point, k]
                 xf = x_f[k]
                 for c in range(n_l):
                     zq[c] += f[c] * (bk[c] - xf[c])
@@ -201,13 +201,13 @@ def _feasible_intervals(lanes, work):  # pragma: no cover - compiled
         scale_max[c] = 0.0
         scale_min[c] = inf
         derived[c] = True
-    for l in range(n_p):
+    for point in range(n_p):
         for n in range(bounded.shape[0]):
             i = bounded[n]
             los = x_min[i]
             his = x_max[i]
-            bs = b[l, i]
-            gs = gamma[l, i]
+            bs = b[point, i]
+            gs = gamma[point, i]
             for c in range(n_l):
                 lo = los[c]
                 hi = his[c]
@@ -325,9 +325,9 @@ def _costs(lanes, x, x_f, work):  # pragma: no cover - compiled
     xr = x_f[0]
     for c in range(n_l):
         side[c] = x0[c] - xr[c]
-    for l in range(n_p):
-        bl = b[l, 0]
-        al = a0[l]
+    for point in range(n_p):
+        bl = b[point, 0]
+        al = a0[point]
         for c in range(n_l):
             al[c] = bl[c] - xr[c]
     first = 0
@@ -345,15 +345,15 @@ def _costs(lanes, x, x_f, work):  # pragma: no cover - compiled
                 ej[c] = r[c] * u * u
                 if first == 0:
                     cj[c] = 0.0
-    for l in range(first, n_p):
-        al = a0[l]
-        g0 = gamma[l, 0]
-        wl = weights[l]
+    for point in range(first, n_p):
+        al = a0[point]
+        g0 = gamma[point, 0]
+        wl = weights[point]
         if m == 2:
-            z0 = z[l, 0]
-            h0 = gamma_f[l, 0]
-            z1 = z[l, 1]
-            h1 = gamma_f[l, 1]
+            z0 = z[point, 0]
+            h0 = gamma_f[point, 0]
+            z1 = z[point, 1]
+            h1 = gamma_f[point, 1]
             for j in range(n_u):
                 uj = inputs[j]
                 ej = effort[j]
@@ -369,8 +369,8 @@ def _costs(lanes, x, x_f, work):  # pragma: no cover - compiled
                 for c in range(n_l):
                     square[c] = 0.0
                 for q in range(m):
-                    zq = z[l, q]
-                    hq = gamma_f[l, q]
+                    zq = z[point, q]
+                    hq = gamma_f[point, q]
                     for c in range(n_l):
                         e = zq[c] + uj[c] * hq[c]
                         square[c] += e * e

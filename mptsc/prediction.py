@@ -28,18 +28,18 @@ def prediction_matrices(
     gamma = np.empty((n_points, p))
     if mode == "exact":
         # Each point directly (repeated products of the one-interval map accumulate rounding).
-        for l in range(n_points):
-            phi[l], gamma[l] = zoh(A, b, dt * (l + 1))
+        for point in range(n_points):
+            phi[point], gamma[point] = zoh(A, b, dt * (point + 1))
     elif mode == "euler":
         # Powers of [[I + A Δt, b Δt], [0, 1]] hold (Φ_l, Γ_l) in their blocks.
         step = np.eye(p + 1)
         step[:p, :p] += A * dt
         step[:p, p] = b * dt
         power = np.eye(p + 1)
-        for l in range(n_points):
+        for point in range(n_points):
             power = step @ power
-            phi[l] = power[:p, :p]
-            gamma[l] = power[:p, p]
+            phi[point] = power[:p, :p]
+            gamma[point] = power[:p, p]
     else:
         raise ValueError(f"prediction: expected 'exact' or 'euler', got {mode!r}")
     return phi, gamma
@@ -61,6 +61,6 @@ def ramp_then_hold(gamma: np.ndarray, n_ramp: int) -> np.ndarray:
     out = np.array(gamma, dtype=np.float64)
     if n_ramp == 0:
         return out
-    for l in range(n_ramp, n_points):
-        out[l] = gamma[l] - gamma[l - n_ramp]
+    for point in range(n_ramp, n_points):
+        out[point] = gamma[point] - gamma[point - n_ramp]
     return out

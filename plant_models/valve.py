@@ -533,7 +533,8 @@ def valve_initial_state(params: np.ndarray, x1_percent: float, seed: int) -> np.
 
 # ------------------------------------------------------------------ open loop
 @njit(cache=True)
-def _open_loop(params: np.ndarray, state: np.ndarray, u: np.ndarray, y: np.ndarray, x1: np.ndarray, i_coil: np.ndarray) -> None:
+def _open_loop(params: np.ndarray, state: np.ndarray, u: np.ndarray, y: np.ndarray, x1: np.ndarray,
+               i_coil: np.ndarray) -> None:
     for k in range(u.shape[0]):
         y[k] = valve_step(params, state, u[k])
         x1[k] = state[S_X]

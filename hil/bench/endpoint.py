@@ -457,7 +457,7 @@ class BenchEndpoint:
                 return  # the loop waits (reading frames) until wall time catches up
         try:
             res = self.engine.advance(self.slice_s)
-        except Exception as exc:  # any engine failure is the bench's FAULT
+        except Exception as exc:  # noqa: BLE001 - any engine failure is the bench's FAULT
             self._send(self._fault(f"engine: {type(exc).__name__}: {exc}"))
             return
         self._run_sim_s += res.sim_s
@@ -509,7 +509,7 @@ class BenchEndpoint:
     def _serve_quiet(self) -> None:
         try:
             self.serve()
-        except BaseException:  # kept in self.exception
+        except BaseException:  # noqa: BLE001 - kept in self.exception
             pass
 
     def stop(self) -> None:

@@ -190,7 +190,7 @@ def bench_c_sources(config_path: str | Path) -> dict[str, str]:
         "config_hash": f"0x{chash:08X}u", "dbc_hash": f"0x{dhash:08X}u", "base_id": f"0x{ecfg.base_id:03X}",
     }
     names = ", ".join(f"{i}: {sc.name or '?'} {sc.start:g} -> {sc.target:g} % ({n} samples)"
-                      for i, (sc, n) in enumerate(zip(table, steps)))
+                      for i, (sc, n) in enumerate(zip(table, steps, strict=True)))
     data = head + f"/* scenario table: {names} */\nconst bench_cfg_t bench_cfg = {{\n" + "".join(
         f"    .{k} = {v},\n" for k, v in fields.items()) + "};\n"
     return {"bench_config.h": header, "bench_config_data.h": data}

@@ -144,7 +144,7 @@ def resolve_benches(hil: HilConfig, overrides: Mapping[str, Any] | None = None) 
             out.append(resolve_bus_config(b.bus_config(), overrides=overrides))
         except ConfigError as exc:
             raise ConfigError(f"hil.benches.{i} ({b.name}): {exc}") from None
-    where = [(str(c["interface"]), str(c.get("channel")), b.base_id) for c, b in zip(out, hil.benches)]
+    where = [(str(c["interface"]), str(c.get("channel")), b.base_id) for c, b in zip(out, hil.benches, strict=True)]
     for i, w in enumerate(where):
         if w in where[:i]:
             j = where.index(w)

@@ -3,4 +3,6 @@ retries, pools of benches (threads, ray), the journal, the HIL evaluator, campai
 and ``bench status``.
 """
 
-__all__ = ["campaign", "can_log", "client", "evaluator", "experiment", "journal", "pool", "ray_pool", "runner", "status"]
+__all__ = [
+    "campaign", "can_log", "client", "evaluator", "experiment", "journal", "pool", "ray_pool", "runner", "status",
+]

@@ -91,20 +91,20 @@ def make_evaluator(config: Campaign | str | Path, run_dir: str | Path | None = N
     policy = _policy(hil)
     rd = None if run_dir is None else str(Path(run_dir).resolve())
     if hil.backend == "ray":
-        pool: Any = RayBenchPool([(b.name, cfg, b.base_id) for b, cfg in zip(hil.benches, buses)],
+        pool: Any = RayBenchPool([(b.name, cfg, b.base_id) for b, cfg in zip(hil.benches, buses, strict=True)],
                                  config_hash=h, run_dir=rd, policy=policy,
                                  measurement_formats=hil.measurement_formats)
     else:
         pool = ThreadBenchPool([
             BenchRunner(b.name, base_id=b.base_id, config_hash=h, bus_config=cfg, run_dir=rd, policy=policy,
                         measurement_formats=hil.measurement_formats)
-            for b, cfg in zip(hil.benches, buses)
+            for b, cfg in zip(hil.benches, buses, strict=True)
         ])
     logger: list[FrameLogger] = []
 
     def start_logging() -> None:
         if hil.log_frames and rd is not None:
-            logger.append(FrameLogger(rd, [(b.name, b.base_id, cfg) for b, cfg in zip(hil.benches, buses)],
+            logger.append(FrameLogger(rd, [(b.name, b.base_id, cfg) for b, cfg in zip(hil.benches, buses, strict=True)],
                                       log_formats=hil.log_formats).start())
 
     ev = HilEvaluator(SimModel(tcfg, sensor_noise=hil.bench_settings.sensor_noise, run_seed=tcfg.algorithm.seed), pool,

@@ -177,7 +177,7 @@ def run_conformance(bus: can.BusABC, base_id: int = 0x100, *, params: BenchParam
     hbs = [(t, f) for t, f in h.pump(0.35) if f.offset is Offset.BENCH_HEARTBEAT]
     if not hbs:
         raise ConformanceError(f"no BENCH_HEARTBEAT from a bench at base id 0x{base_id:03X} within 0.35 s")
-    periods = [b[0] - a[0] for a, b in zip(hbs, hbs[1:])]
+    periods = [b[0] - a[0] for a, b in zip(hbs, hbs[1:], strict=False)]
     state = hbs[-1][1]
     rule("BENCH_HEARTBEAT every 100 ms", bool(periods) and all(0.05 <= p <= 0.2 for p in periods),
          f"{len(hbs)} heartbeats, periods {', '.join(f'{1000 * p:.0f}' for p in periods)} ms")
@@ -236,7 +236,7 @@ def run_conformance(bus: can.BusABC, base_id: int = 0x100, *, params: BenchParam
     sent = p.values()
     echoes = []
     for i, (off, v) in enumerate(zip((Offset.PARAM_Q11, Offset.PARAM_Q22, Offset.PARAM_ZETA, Offset.PARAM_LAMBDA,
-                                      Offset.PARAM_TP, Offset.PARAM_SCENARIO), sent)):
+                                      Offset.PARAM_TP, Offset.PARAM_SCENARIO), sent, strict=True)):
         fmt = "<II" if i == 5 else "<If"
         rep = h.request(h.raw(off, struct.pack(fmt, h.sid, v)))
         echoes.append(rep[0] if rep and rep[0].offset is Offset.PARAM_ACK else None)
@@ -244,7 +244,7 @@ def run_conformance(bus: can.BusABC, base_id: int = 0x100, *, params: BenchParam
     got_v = [None if e is None else e.signals[("q11", "q22", "zeta", "lambda", "t_p", "scenario_id")[i]]
              for i, e in enumerate(echoes)]
     ok = all(g is not None and struct.pack("<f" if i < 5 else "<I", g) == struct.pack("<f" if i < 5 else "<I", w)
-             for i, (g, w) in enumerate(zip(got_v, want)))
+             for i, (g, w) in enumerate(zip(got_v, want, strict=True)))
     rule("PARAM_ACK echoes each value as stored (float32)", ok, f"sent {sent}, echoed {got_v}")
     rep = h.request(h.raw(Offset.START, struct.pack("<IBBH", h.sid, h.next_seq(), 0, p.as_float32().digest() ^ 0x5A5A)))
     rule("START with a wrong digest is DIGEST_MISMATCH", _is_error(rep, ErrorCode.DIGEST_MISMATCH), _err(rep))
@@ -307,8 +307,8 @@ def _experiment(h: _Host, rule: Callable[[str, bool, str], None]) -> None:
         rule("RESULT agrees with the record", result["duration_ms"] == round(n / 10) and outcome in tuple(Outcome),
              f"{outcome.name}, {result['duration_ms']} ms for {n} samples")
     rep = h.request(h.raw(Offset.UPLOAD_DONE, struct.pack("<IBBH", h.sid, h.next_seq(), 1, 0)))
-    rule("UPLOAD_DONE: CMD_ACK, IDLE", bool(rep) and rep[0].offset is Offset.CMD_ACK and rep[0]["state"] == BenchState.IDLE,
-         _err(rep))
+    rule("UPLOAD_DONE: CMD_ACK, IDLE",
+         bool(rep) and rep[0].offset is Offset.CMD_ACK and rep[0]["state"] == BenchState.IDLE, _err(rep))
 
 
 def _watchdog(h: _Host, p: BenchParams, rule: Callable[[str, bool, str], None]) -> None:
@@ -316,7 +316,7 @@ def _watchdog(h: _Host, p: BenchParams, rule: Callable[[str, bool, str], None]) 
     within the lease (watchdog if still RUNNING) and show IDLE, owner 0."""
     rep = h.request(h.raw(Offset.TAKE, struct.pack("<IBBH", h.sid, h.next_seq(), 0, 100)), n=2)
     for i, (off, v) in enumerate(zip((Offset.PARAM_Q11, Offset.PARAM_Q22, Offset.PARAM_ZETA, Offset.PARAM_LAMBDA,
-                                      Offset.PARAM_TP, Offset.PARAM_SCENARIO), p.values())):
+                                      Offset.PARAM_TP, Offset.PARAM_SCENARIO), p.values(), strict=True)):
         h.request(h.raw(off, struct.pack("<II" if i == 5 else "<If", h.sid, v)))
     h.heartbeats = False
     t0 = h.send(h.raw(Offset.START, struct.pack("<IBBH", h.sid, h.next_seq(), 0, p.as_float32().digest())))
@@ -338,7 +338,8 @@ def _watchdog(h: _Host, p: BenchParams, rule: Callable[[str, bool, str], None]) 
     ok = ok and free is not None and free <= 0.1 + 0.25
     last = [f for _, f in seen if f.offset is Offset.BENCH_HEARTBEAT][-1:] or None
     why += f"; free and IDLE after {1000 * free:.0f} ms" if free is not None else (
-        f"; heartbeat state {BenchState(last[0]['state']).name} owner 0x{last[0]['session_owner']:08X}" if last else "; no heartbeat")
+        f"; heartbeat state {BenchState(last[0]['state']).name} owner 0x{last[0]['session_owner']:08X}" if last
+        else "; no heartbeat")
     rule("watchdog: a silent host loses the bench within its lease (100 ms)", ok, why)
     if last:
         err = ErrorCode(last[0]["last_error"])

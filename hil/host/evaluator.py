@@ -147,7 +147,7 @@ class HilEvaluator:
     # ------------------------------------------------------------------ internals
     def _screen(self, cand: Candidate, scen: list, index_of: list[int]) -> str | None:
         p32 = float32_params(cand.params)
-        for s, sc in zip(index_of, scen):
+        for s, sc in zip(index_of, scen, strict=True):
             tr = self.sim.simulate(p32, sc, cand.id, s)
             why = screen_trace(tr, self.settings.position_limit_percent, self.settings.current_limit_A)
             if why is not None:
@@ -204,7 +204,7 @@ class HilEvaluator:
             pos = job.position
             rows = []
             st = Status.COMPLETE
-            for i, (sc, r) in enumerate(zip(scen, runs)):
+            for sc, r in zip(scen, runs, strict=True):
                 self.attempt_log.extend(r.attempts)
                 if r.status == "CANDIDATE_FAULT" or r.channels is None:
                     rows.append(self.sim.penalty(sc))

@@ -157,7 +157,7 @@ class KeepAlive:
             stalled_since = None
             try:
                 self._send()
-            except Exception:  # any bus error: counted, tried again next period
+            except Exception:  # noqa: BLE001 - any bus error: counted, tried again next period
                 st.send_errors += 1
                 continue
             gap = now - last_sent

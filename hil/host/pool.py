@@ -48,7 +48,7 @@ class ThreadBenchPool:
         def one(i: int) -> None:
             try:
                 out[i] = self.runners[i].preflight()
-            except BaseException as exc:  # re-raised below
+            except BaseException as exc:  # noqa: BLE001 - re-raised below
                 out[i] = exc
 
         threads = [threading.Thread(target=one, args=(i,)) for i in range(len(self.runners))]
@@ -81,7 +81,7 @@ class ThreadBenchPool:
                 t0 = time.perf_counter()
                 try:
                     runs = r.run_candidate(job.candidate_id, job.params, list(job.scenarios))
-                except BaseException as exc:  # handed to the caller
+                except BaseException as exc:  # noqa: BLE001 - handed to the caller
                     stop.set()
                     results.put((job, exc, r.name, time.perf_counter() - t0))
                     break

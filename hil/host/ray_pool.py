@@ -98,7 +98,7 @@ class RayBenchPool:
         for r in refs:
             try:
                 out.append(self._get(r))
-            except BaseException as exc:  # re-raised after all returned
+            except BaseException as exc:  # noqa: BLE001 - re-raised after all returned
                 first = first or exc
         if first is not None:
             raise first
@@ -127,7 +127,7 @@ class RayBenchPool:
             free.append(a)
             try:
                 runs = self._get(done[0])
-            except BaseException as exc:  # stop dispatching, re-raise below
+            except BaseException as exc:  # noqa: BLE001 - stop dispatching, re-raise below
                 error = error or exc
                 continue
             on_done(job, runs, self.names[a], time.perf_counter() - t0)
@@ -141,6 +141,6 @@ class RayBenchPool:
         for a in self.actors:
             try:
                 ray.get(a.close.remote(), timeout=30)
-            except Exception:  # best effort at shutdown
+            except Exception:  # noqa: BLE001 - best effort at shutdown
                 pass
             ray.kill(a, no_restart=True)

@@ -7,6 +7,7 @@ from dataclasses import dataclass, field
 
 import can
 
+from hil.errors import ProtocolError
 from hil.protocol.codec import ID_SPAN, BenchState, Codec, ErrorCode, Offset, dbc_hash
 
 
@@ -29,7 +30,7 @@ class BenchSeen:
         h = sorted(self.heartbeats)
         if len(h) < 2:
             return None
-        d = sorted(b - a for a, b in zip(h, h[1:]))
+        d = sorted(b - a for a, b in zip(h, h[1:], strict=False))
         return 1000.0 * d[len(d) // 2]
 
 
@@ -51,7 +52,7 @@ def scan(bus: can.BusABC, listen_s: float = 0.5) -> list[BenchSeen]:
         codec = Codec(base)
         try:
             fr = codec.decode(msg)
-        except Exception:  # not a bench frame after all
+        except ProtocolError:  # not a bench frame after all
             continue
         b = seen.setdefault(base, BenchSeen(base))
         if fr.offset is Offset.BENCH_HEARTBEAT:
@@ -89,4 +90,4 @@ def format_table(benches: list[BenchSeen], channel: str) -> str:
             "?" if b.dbc_hash is None else f"0x{b.dbc_hash:08X}" + (" (ours)" if b.dbc_hash == own else " (DIFFERS)"),
         ))
     widths = [max(len(r[i]) for r in rows) for i in range(len(rows[0]))]
-    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths)).rstrip() for r in rows)
+    return "\n".join("  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip() for r in rows)

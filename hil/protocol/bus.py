@@ -150,7 +150,7 @@ def open_bus(bus_config: Mapping[str, Any] | None = None, *, windows: Sequence[i
     cfg["can_filters"] = filters
     try:
         bus = can.Bus(**cfg, ignore_config=True)
-    except Exception as exc:  # python-can raises many types
+    except Exception as exc:  # noqa: BLE001 - python-can raises many types
         shown = {k: v for k, v in cfg.items() if k != "can_filters"}
         raise ConfigError(f"cannot open CAN bus {shown}: {type(exc).__name__}: {exc}") from None
     if cfg.get("interface") == "socketcan":

@@ -41,7 +41,8 @@ def absolute_database(base_id: int) -> Database:
     for msg in db.messages:
         msg.frame_id = base_id + msg.frame_id
     _set_comment(db, f"MPTSC test-bench protocol for the bench at base id 0x{base_id:X}: frame ids are absolute "
-                     f"(base id + offset; written from hil/protocol/bench.dbc, whose ids are offsets). See hil/protocol/PROTOCOL.md.")
+                     "(base id + offset; written from hil/protocol/bench.dbc, whose ids are offsets). "
+                     "See hil/protocol/PROTOCOL.md.")
     db.refresh()
     return db
 

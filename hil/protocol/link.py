@@ -143,7 +143,7 @@ class UploadServer:
                     self.bus, self.sender.handle_request(fr["base_block"], fr["block_mask"]),
                     gap_s=self.gap_s,
                 )
-        except BaseException as exc:  # reported by __exit__
+        except BaseException as exc:  # noqa: BLE001 - re-raised by __exit__ in the caller's thread
             self.exception = exc
 
     def __enter__(self) -> UploadServer:

@@ -54,7 +54,7 @@ class BenchParams:
 
     def as_params(self) -> dict[str, float]:
         """The parameters as a dict keyed by :data:`mptsc.parameters.MPTSC_PARAMETERS`."""
-        return dict(zip(MPTSC_PARAMETERS, self.values()[:5]))
+        return dict(zip(MPTSC_PARAMETERS, self.values()[:5], strict=True))
 
     def __post_init__(self) -> None:
         for name in ("q11", "q22", "zeta", "lam", "t_p"):

@@ -81,7 +81,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     c.set_defaults(func=run_conformance)
 
     d = sub.add_parser("dbc", help="write the bench DBC with absolute frame ids (base id + offset)")
-    d.add_argument("--base-id", type=_base_id, default=0x100, help="CAN id of offset 0, multiple of 0x20 (default 0x100)")
+    d.add_argument("--base-id", type=_base_id, default=0x100,
+                   help="CAN id of offset 0, multiple of 0x20 (default 0x100)")
     d.add_argument("--out", metavar="FILE", help="DBC file to write (default: print to standard output)")
     d.set_defaults(func=run_dbc)
 

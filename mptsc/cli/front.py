@@ -164,8 +164,8 @@ def _compare(args: argparse.Namespace) -> int:
     plot_comparison(result, out)
     summary = {
         "runs": list(result.names), "reference_point": result.reference_point.tolist(),
-        "hypervolume": dict(zip(result.names, result.hypervolumes)),
-        "front_size": dict(zip(result.names, (len(f) for f in result.fronts))),
+        "hypervolume": dict(zip(result.names, result.hypervolumes, strict=True)),
+        "front_size": dict(zip(result.names, (len(f) for f in result.fronts), strict=True)),
         f"share_of_{result.names[0]}_dominated_by_{result.names[1]}": result.dominated_share[0],
         f"share_of_{result.names[1]}_dominated_by_{result.names[0]}": result.dominated_share[1],
         "figure": str(out),
@@ -207,7 +207,7 @@ def _verify(args: argparse.Namespace) -> int:
     archive = reader.archive()
     index = archive.index_of(args.candidate_id)
     cfg = load_config(reader.path / "config.toml")
-    params = {n: float(v) for n, v in zip(archive.var_names, archive.P[index])}
+    params = {n: float(v) for n, v in zip(archive.var_names, archive.P[index], strict=True)}
     evaluator: ScenarioEvaluator
     if args.bench:
         from hil.host.campaign import (
@@ -242,7 +242,7 @@ def _report(args: argparse.Namespace) -> int:
 
 def _export(args: argparse.Namespace) -> int:
     try:
-        import optuna  # an optional extra: only this command needs it
+        import optuna  # noqa: F401 - imported only to see that the optional extra is there: only this command needs it
     except ImportError:
         raise ValueError("front export --optuna needs Optuna: pip install 'mptsc[optuna]'") from None
     from tuning.front.optuna_export import export_optuna

@@ -27,7 +27,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--trace", help="recorded trace (.npz or .csv with t, u, x1)")
     src.add_argument("--valve", default=None,
-                     help="record a trace on the simulated valve with this config (default: configs/valve_4wrpeh6.toml)")
+                     help="record a trace on the simulated valve with this config "
+                          "(default: configs/valve_4wrpeh6.toml)")
     p.add_argument("--area", default="small", help="operating area label (simulated: small or large)")
     p.add_argument("--areas", default=None, metavar="A,B",
                    help="several areas: write a model set (one model each, in this order)")
@@ -100,8 +101,8 @@ def _run_set(args: argparse.Namespace) -> int:
         files = args.trace.split(",")
         if len(files) != len(areas):
             raise ValueError(f"--trace: one trace per area ({len(areas)}), got {len(files)}")
-        model_set, reports = identify_model_set(dict(zip(areas, files)), thresholds, fit_fraction=args.fit_fraction,
-                                                static_map=static_map)
+        model_set, reports = identify_model_set(dict(zip(areas, files, strict=True)), thresholds,
+                                                fit_fraction=args.fit_fraction, static_map=static_map)
         provenance = f"traces {args.trace}"
     else:
         model_set, reports = identify_model_set(None, thresholds, valve=valve, areas=areas, seed=args.seed,

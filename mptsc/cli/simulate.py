@@ -42,7 +42,7 @@ def run(args: argparse.Namespace) -> int:
     print("params: " + ", ".join(f"{k} = {v:.6g}" for k, v in res.params.items()))
     header = f"{'scenario':<34} {'rise ms':>8} {'settle ms':>9} {'OS %':>7} {'sse':>8} {'LC':>8} {'chatter':>9}"
     print(header)
-    for name, m, st in zip(res.scenarios, res.metrics, res.statuses):
+    for name, m, st in zip(res.scenarios, res.metrics, res.statuses, strict=True):
         print(f"{name:<34} {m[0] * 1e3:8.2f} {m[1] * 1e3:9.2f} {m[2]:7.2f} {m[3]:8.4f} {m[4]:8.4f} {m[5]:9.3g}"
               + ("" if st == "ok" else "  FAULT"))
     kinds = "npz, mf4, csv, png" if args.format == "mf4" else "npz, csv, png"

@@ -2,7 +2,8 @@
 
 Every config (or every value of the swept key) runs into its own run directory through
 ``tuning.tune`` (the same run from Python), all on the same ray instance (local by default,
-started and stopped quietly; ``--ray-address`` joins a cluster); a summary table (front size, hypervolume, knee point, wall time) ends the batch.
+started and stopped quietly; ``--ray-address`` joins a cluster); a summary table (front size,
+hypervolume, knee point, wall time) ends the batch.
 """
 
 from __future__ import annotations
@@ -23,7 +24,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                               description=__doc__)
     p.add_argument("configs", nargs="*", metavar="CONFIG",
                    help=f"tuning config(s) (default: {DEFAULT_CONFIG.relative_to(DEFAULT_CONFIG.parents[1])})")
-    p.add_argument("--out", help="run directory (one config) or parent of the run directories (batch); default runs/NAME")
+    p.add_argument("--out",
+                   help="run directory (one config) or parent of the run directories (batch); default runs/NAME")
     p.add_argument("--resume", action="store_true",
                    help="continue an interrupted run in its directory: the algorithm is rebuilt by replaying "
                         "its archive (evaluations.sqlite, checked bit for bit); nothing is unpickled")

@@ -113,7 +113,8 @@ def identify_from_trace(
     t, u, y = tr["t"], tr["u"], tr["x1"]
     n = t.size
     if n < 200 or n_rest < 1 or n_rest > n // 10:
-        raise PlantModelError(f"n_rest must be in [1, n/10] and the trace at least 200 samples (n={n}, n_rest={n_rest})")
+        raise PlantModelError(f"n_rest must be in [1, n/10] and the trace at least 200 samples "
+                              f"(n={n}, n_rest={n_rest})")
     steps = np.diff(t)
     dt = float(np.round((t[-1] - t[0]) / (n - 1), 12))
     if not dt > 0.0 or np.max(np.abs(steps - dt)) > 1e-6 * dt + 1e-12:

@@ -64,7 +64,7 @@ class ModelSet(StrictModel):
         if len(t) != len(self.models) - 1:
             raise PlantModelError(f"schedule.thresholds_percent: needs {len(self.models) - 1} values "
                                   f"(one fewer than models), got {len(t)}")
-        if any(b <= a for a, b in zip(t, t[1:])) or any(v <= 0.0 for v in t):
+        if any(b <= a for a, b in zip(t, t[1:], strict=False)) or any(v <= 0.0 for v in t):
             raise PlantModelError("schedule.thresholds_percent: must be > 0 and strictly ascending")
         dt = {m.sample_time_s for m in self.models}
         if len(dt) != 1:

@@ -36,7 +36,7 @@ class StaticMapConfig(StrictModel):
     def _grid(self) -> StaticMapConfig:
         if len(self.x_percent) != len(self.u_percent):
             raise PlantModelError("static_map: x_percent and u_percent need the same length")
-        if any(b <= a for a, b in zip(self.x_percent, self.x_percent[1:])):
+        if any(b <= a for a, b in zip(self.x_percent, self.x_percent[1:], strict=False)):
             raise PlantModelError("static_map.x_percent: must be strictly ascending")
         return self
 

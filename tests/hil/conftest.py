@@ -25,7 +25,7 @@ def _vcan_problem(channel: str) -> str | None:
     """Return ``None`` if a socketcan bus on *channel* opens, else the reason."""
     try:
         bus = can.Bus(interface="socketcan", channel=channel)
-    except Exception as exc:  # any failure means "no vcan"
+    except Exception as exc:  # noqa: BLE001 - any failure means "no vcan"
         return f"{type(exc).__name__}: {exc}"
     bus.shutdown()
     return None

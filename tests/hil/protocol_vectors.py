@@ -152,8 +152,8 @@ def random_frames(seed: int, n: int) -> Iterator[tuple[int, can.Message]]:
         dt = int(min(rng.exponential(15_000), 65_535))
         r = rng.random()
         if r < 0.04:
-            yield dt, can.Message(arbitration_id=int(rng.integers(0, 0x800)), data=bytes(rng.integers(0, 256, 8, dtype=np.uint8)),
-                                  is_extended_id=False)
+            yield dt, can.Message(arbitration_id=int(rng.integers(0, 0x800)),
+                                  data=bytes(rng.integers(0, 256, 8, dtype=np.uint8)), is_extended_id=False)
             continue
         if r < 0.06:
             yield dt, can.Message(arbitration_id=int(rng.integers(0, 1 << 29)), data=bytes(8), is_extended_id=True)
@@ -177,7 +177,8 @@ def random_frames(seed: int, n: int) -> Iterator[tuple[int, can.Message]]:
             digest = BenchParams(*good).as_float32().digest() if rng.random() < 0.7 else int(rng.integers(0, 1 << 16))
             yield dt, start(sid, seq, digest)
         elif off == 0x06:
-            yield dt, upload_request(sid, int(rng.integers(0, 4)), int(rng.integers(0, 1 << 16)) if rng.random() < 0.5 else 0)
+            yield dt, upload_request(sid, int(rng.integers(0, 4)),
+                                     int(rng.integers(0, 1 << 16)) if rng.random() < 0.5 else 0)
         elif off == 0x07:
             yield dt, upload_done(sid, seq, int(rng.integers(0, 2)))
         elif off >= 0x08:

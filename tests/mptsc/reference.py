@@ -19,15 +19,15 @@ def reference_tables(A, B, t_p, n_points, mode, ramp_points=0):
         M[:p, p] = B
         return expm(M * t)
 
-    for l in range(1, n_points + 1):
+    for point in range(1, n_points + 1):
         if mode == "exact":
-            E = held(dt * l)
+            E = held(dt * point)
             phis.append(E[:p, :p])
-            gammas.append(E[:p, p] - (held(dt * (l - ramp_points))[:p, p] if 0 < ramp_points < l else 0.0))
+            gammas.append(E[:p, p] - (held(dt * (point - ramp_points))[:p, p] if 0 < ramp_points < point else 0.0))
         else:
             F = np.eye(p) + A * dt
-            phis.append(np.linalg.matrix_power(F, l))
-            acting = range(l) if ramp_points == 0 else range(l - min(l, ramp_points), l)
+            phis.append(np.linalg.matrix_power(F, point))
+            acting = range(point) if ramp_points == 0 else range(point - min(point, ramp_points), point)
             gammas.append(sum((np.linalg.matrix_power(F, m) @ B * dt for m in acting), np.zeros(p)))
     return np.array(phis), np.array(gammas)
 
@@ -41,11 +41,11 @@ def reference_costs(A, B, inputs, x, x_f, *, t_p, n_points, Q, r, zeta, lam, x_m
     J = np.zeros(len(inputs))
     V = np.zeros(len(inputs))
     for j, u in enumerate(inputs):
-        for l in range(n_points):
-            xh = phi[l] @ x + gamma[l] * u
+        for point in range(n_points):
+            xh = phi[point] @ x + gamma[point] * u
             e = xh - x_f
             w = zeta if (xh[0] - x_f[0]) * (x[0] - x_f[0]) < 0 else 1.0
-            J[j] += dt * lam ** (l + 1) * (w * e @ Q @ e + r * u * u)
+            J[j] += dt * lam ** (point + 1) * (w * e @ Q @ e + r * u * u)
             if not np.all(np.isfinite(xh)):
                 V[j] = np.inf
             else:

@@ -34,9 +34,9 @@ def test_scalar_integrator_costs_by_hand():
 def test_double_integrator_tables_and_cost_by_hand():
     A, B = DOUBLE_INTEGRATOR
     phi, gamma = prediction_matrices(A, B, 0.4, 2, "exact")
-    for l, t in enumerate((0.2, 0.4)):
-        np.testing.assert_allclose(phi[l], [[1.0, t], [0.0, 1.0]], atol=1e-14)
-        np.testing.assert_allclose(gamma[l], [t * t / 2, t], atol=1e-14)
+    for point, t in enumerate((0.2, 0.4)):
+        np.testing.assert_allclose(phi[point], [[1.0, t], [0.0, 1.0]], atol=1e-14)
+        np.testing.assert_allclose(gamma[point], [t * t / 2, t], atol=1e-14)
     ctrl = TrajectorySetController(A, B, [-2.0, 0.0, 2.0], t_p=0.4, n_points=2, Q=[1.0, 0.5])
     x, xf = np.array([0.1, -0.3]), np.array([0.5, 0.0])
     J = ctrl.costs(x, xf)
@@ -54,9 +54,9 @@ def test_euler_tables_match_hand_rolled_euler():
     phi, gamma = prediction_matrices(A, B, 0.3, 3, "euler")
     F = np.eye(2) + A * 0.1
     x, u = np.array([0.2, 0.5]), 1.5
-    for l in range(3):
+    for point in range(3):
         x = F @ x + B * 0.1 * u
-        np.testing.assert_allclose(phi[l] @ np.array([0.2, 0.5]) + gamma[l] * u, x, rtol=1e-13)
+        np.testing.assert_allclose(phi[point] @ np.array([0.2, 0.5]) + gamma[point] * u, x, rtol=1e-13)
 
 
 def test_exact_tables_match_cont2discrete():
@@ -65,10 +65,10 @@ def test_exact_tables_match_cont2discrete():
     A = np.array([[0.0, 1.0, 0.0], [0.0, 0.0, 1.0], [-2.0, -3.0, -1.5]])
     B = np.array([0.0, 0.0, 2.0])
     phi, gamma = prediction_matrices(A, B, 0.6, 4, "exact")
-    for l in range(4):
-        Ad, Bd, *_ = cont2discrete((A, B.reshape(3, 1), np.eye(3), np.zeros((3, 1))), 0.15 * (l + 1))
-        np.testing.assert_allclose(phi[l], Ad, rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(gamma[l], Bd.ravel(), rtol=1e-10, atol=1e-12)
+    for point in range(4):
+        Ad, Bd, *_ = cont2discrete((A, B.reshape(3, 1), np.eye(3), np.zeros((3, 1))), 0.15 * (point + 1))
+        np.testing.assert_allclose(phi[point], Ad, rtol=1e-10, atol=1e-12)
+        np.testing.assert_allclose(gamma[point], Bd.ravel(), rtol=1e-10, atol=1e-12)
 
 
 def test_zeta_penalizes_crossing_points_only():

@@ -47,7 +47,7 @@ def test_float32_controller_chooses_like_float64_along_a_closed_loop():
     # and the comparison is not vacuous: a perturbed table set does disagree
     t32 = float32_tables(ctrl.tables)
     t32["weights"] = t32["weights"][::-1].copy()
-    flipped = sum(float32_choice(t32, s, t) != ctrl.step_index(s, t) for s, t in zip(states, targets))
+    flipped = sum(float32_choice(t32, s, t) != ctrl.step_index(s, t) for s, t in zip(states, targets, strict=True))
     assert flipped > 0
 
 
@@ -72,7 +72,7 @@ def test_c_header_compiles_and_matches_float32_reference(tmp_path, bounded):
     out = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True)
     c_choice = np.array(out.stdout.split(), dtype=int)
     t32 = float32_tables(ctrl.tables)
-    py_choice = np.array([float32_choice(t32, s, t) for s, t in zip(rows[:, :4], rows[:, 4:])])
+    py_choice = np.array([float32_choice(t32, s, t) for s, t in zip(rows[:, :4], rows[:, 4:], strict=True)])
     assert c_choice.shape == py_choice.shape
     assert np.mean(c_choice != py_choice) < 0.005
 
@@ -131,7 +131,7 @@ def _adaptive_loop(bounded, ratio=None):
         rows.append((x.copy(), x_f, v_prev, d, j))
         v_prev = float(tables.inputs[j])
         x = F @ x + G * v_prev
-    states, targets, v, d, idx = (np.array(c) for c in zip(*rows))
+    states, targets, v, d, idx = (np.array(c) for c in zip(*rows, strict=True))
     return ctrl, options, states, targets, v, d, idx
 
 
@@ -172,8 +172,8 @@ def test_c_header_with_adaptive_set_matches_float32_reference(tmp_path, bounded,
         '    printf("%d\\n", mp_step(x, xf));\n  }\n  return 0; }\n'
     )
     exe = tmp_path / "ctrl"
-    subprocess.run(["gcc", "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Werror", "-Wno-unused-function", "-Wno-missing-braces",
-                    "-o", str(exe), str(tmp_path / "main.c"), "-lm"], check=True)
+    subprocess.run(["gcc", "-std=c99", "-O2", "-ffp-contract=off", "-Wall", "-Werror", "-Wno-unused-function",
+                    "-Wno-missing-braces", "-o", str(exe), str(tmp_path / "main.c"), "-lm"], check=True)
     rows = np.hstack([states, targets, v[:, None], d[:, None]]).astype(np.float32)
     text = "\n".join(" ".join(f"{val:.9g}" for val in row) for row in rows)
     out = subprocess.run([str(exe)], input=text, capture_output=True, text=True, check=True)
@@ -300,7 +300,7 @@ def test_c_header_of_a_model_set_matches_float32_reference(tmp_path):
     c_out = np.array(out.stdout.split(), dtype=int).reshape(-1, 2)
     rows64 = rows.astype(float)
     model = np.array([float32_schedule(tset.thresholds.astype(np.float32), r, x1)
-                      for r, x1 in zip(rows64[:, 8], rows64[:, 0])])
+                      for r, x1 in zip(rows64[:, 8], rows64[:, 0], strict=True)])
     assert 0.1 < model.mean() < 0.9  # both models serve samples
     py = float32_choices(tset, rows64[:, :4], rows64[:, 4:8], options, np.zeros(rows.shape[0]), rows64[:, 9], model)
     np.testing.assert_array_equal(c_out[:, 0], model)

@@ -32,12 +32,12 @@ def _predictions(tables, x):
     """b (n_p, p) = Φ_l x summed in the kernel's order."""
     n_p, p = tables.gamma.shape
     b = np.zeros((n_p, p))
-    for l in range(n_p):
+    for point in range(n_p):
         for i in range(p):
             s = 0.0
             for k in range(p):
-                s += float(tables.phi[l, i, k]) * float(x[k])
-            b[l, i] = s
+                s += float(tables.phi[point, i, k]) * float(x[k])
+            b[point, i] = s
     return b
 
 
@@ -51,20 +51,20 @@ def _reference_costs(tables, b, x, x_f):
     side = x[0] - x_f[0]
     effort = tables.r * u * u
     J = np.zeros(u.shape)
-    for l in range(n_p):
+    for point in range(n_p):
         z = np.zeros(m)
         for q in range(m):
             s = 0.0
             for k in range(p):
-                s += tables.factor[q, k] * (b[l, k] - x_f[k])
+                s += tables.factor[q, k] * (b[point, k] - x_f[k])
             z[q] = s
         square = np.zeros(u.shape)
         for q in range(m):
-            e = z[q] + u * tables.gamma_f[l, q]
+            e = z[q] + u * tables.gamma_f[point, q]
             square = e * e if q == 0 else square + e * e
-        a0 = b[l, 0] - x_f[0]
-        w = np.where((a0 + u * tables.gamma[l, 0]) * side < 0.0, tables.zeta, 1.0)
-        J = J + tables.weights[l] * (w * square + effort)
+        a0 = b[point, 0] - x_f[0]
+        w = np.where((a0 + u * tables.gamma[point, 0]) * side < 0.0, tables.zeta, 1.0)
+        J = J + tables.weights[point] * (w * square + effort)
     return J
 
 
@@ -75,17 +75,17 @@ def _reference_violation(tables, b):
     n_p, p = tables.gamma.shape
     u = tables.inputs
     V = np.zeros(u.shape)
-    safe = all(abs(b[l, i]) + tables.reach[l, i] < _SAFE_MAGNITUDE
-               for l in range(n_p) for i in range(p))
-    for l in range(n_p):
+    safe = all(abs(b[point, i]) + tables.reach[point, i] < _SAFE_MAGNITUDE
+               for point in range(n_p) for i in range(p))
+    for point in range(n_p):
         if safe:
             for i in tables.bounded:
-                xh = b[l, i] + u * tables.gamma[l, i]
+                xh = b[point, i] + u * tables.gamma[point, i]
                 lo, hi = tables.x_min[i], tables.x_max[i]
                 V = V + np.array([max(0.0, v - hi, lo - v) for v in xh])
         else:
             for i in range(p):
-                xh = b[l, i] + u * tables.gamma[l, i]
+                xh = b[point, i] + u * tables.gamma[point, i]
                 lo, hi = tables.x_min[i], tables.x_max[i]
                 for j, v in enumerate(xh):
                     if not math.isfinite(v):
@@ -252,9 +252,9 @@ def test_a_single_feasible_candidate_among_many():
     """The paper's box on a benchmark-like case: feasible sets of a candidate or two."""
     rng = np.random.default_rng(3)
     A = np.array([[0, 1, 0, 0], [0, 0, 1, 0], [0, 0, 0, 1], [-1, -4, -6, -4.0]])
-    phi = np.array([np.linalg.matrix_power(np.eye(4) + 0.1 * A, l) for l in range(1, 6)])
+    phi = np.array([np.linalg.matrix_power(np.eye(4) + 0.1 * A, point) for point in range(1, 6)])
     gamma = np.array([sum(np.linalg.matrix_power(np.eye(4) + 0.1 * A, k)[:, 3] * 0.1
-                          for k in range(l)) for l in range(1, 6)])
+                          for k in range(point)) for point in range(1, 6)])
     inputs = np.linspace(-1000.0, 1000.0, 71)
     box = np.array([np.inf, 0.6, 3.0, np.inf])
     tables = assemble_tables(phi, gamma, np.eye(4)[:1], inputs, dt_j=0.1, lam=0.95, r=0.0,

@@ -28,13 +28,13 @@ def test_exact_tables_predict_ramp_then_hold(n_ramp):
     # the rate v over [0, t_n], then rate 0: two exact pieces
     phi_n, gamma_n = zoh(aug.A, aug.B, n_ramp * dt)
     at_n = phi_n @ z + gamma_n * v
-    for l in range(N_P):
-        t = (l + 1) * dt
-        if l < n_ramp:
+    for point in range(N_P):
+        t = (point + 1) * dt
+        if point < n_ramp:
             want = expm(aug.A * t) @ z + zoh(aug.A, aug.B, t)[1] * v
         else:
             want = expm(aug.A * (t - n_ramp * dt)) @ at_n
-        got = phi[l] @ z + ramped[l] * v
+        got = phi[point] @ z + ramped[point] * v
         np.testing.assert_allclose(got, want, rtol=1e-9, atol=1e-9)
         # the input state stops at u + v t_n
         assert got[-1] == pytest.approx(z[-1] + v * min(t, n_ramp * dt), rel=1e-12)
@@ -50,9 +50,9 @@ def test_euler_tables_predict_ramp_then_hold():
     step = np.eye(aug.A.shape[0]) + aug.A * dt
     z = np.linspace(-1.0, 1.0, aug.A.shape[0])
     x = z.copy()
-    for l in range(N_P):
-        x = step @ x + aug.B * dt * (3.0 if l < n_ramp else 0.0)
-        np.testing.assert_allclose(phi[l] @ z + ramped[l] * 3.0, x, rtol=1e-12, atol=1e-12)
+    for point in range(N_P):
+        x = step @ x + aug.B * dt * (3.0 if point < n_ramp else 0.0)
+        np.testing.assert_allclose(phi[point] @ z + ramped[point] * 3.0, x, rtol=1e-12, atol=1e-12)
 
 
 def test_ramp_over_the_whole_horizon_is_the_held_rate():

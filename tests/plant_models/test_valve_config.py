@@ -37,7 +37,8 @@ def test_frozen(cfg):
 
 @pytest.mark.parametrize(
     "section,key,value",
-    [("mechanics", "mass_kg", math.nan), ("coil", "inductance_mH", math.inf), ("sensor", "noise_std_percent", -math.inf)],
+    [("mechanics", "mass_kg", math.nan), ("coil", "inductance_mH", math.inf),
+     ("sensor", "noise_std_percent", -math.inf)],
 )
 def test_non_finite_rejected_and_named(section, key, value):
     raw = _raw()

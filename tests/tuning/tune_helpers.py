@@ -55,6 +55,7 @@ def rows_of(run_dir: Path):
     import sqlite3
 
     con = sqlite3.connect(Path(run_dir) / "evaluations.sqlite")
-    rows = con.execute("SELECT id, x, f_rise_time_s, f_settling_time_s, f_overshoot_pct, status FROM evaluations ORDER BY id").fetchall()
+    rows = con.execute("SELECT id, x, f_rise_time_s, f_settling_time_s, f_overshoot_pct, status "
+                       "FROM evaluations ORDER BY id").fetchall()
     con.close()
     return rows

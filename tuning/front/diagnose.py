@@ -289,7 +289,7 @@ def summary_lines(diag: Diagnosis) -> list[str]:
                                                        enumerate(sd.model_share)) + " of the samples")
         lines.append(f"  {'point':>5} {'t ms':>7} {'samples':>7} {'model RMS':>10} {'model max':>10} "
                      f"{'traj RMS':>10} {'traj max':>10}")
-        for l_index, (t_l, k) in enumerate(zip(diag.point_times, sd.offsets)):
+        for l_index, (t_l, k) in enumerate(zip(diag.point_times, sd.offsets, strict=True)):
             lines.append(f"  {l_index + 1:>5} {t_l * 1e3:7.3f} {int(k):7d} {_rms(sd.model_error[:, l_index]):10.4g} "
                          f"{_max_abs(sd.model_error[:, l_index]):10.4g} {_rms(sd.trajectory_error[:, l_index]):10.4g} "
                          f"{_max_abs(sd.trajectory_error[:, l_index]):10.4g}")

@@ -77,10 +77,11 @@ def export_optuna(reader: RunReader, storage: str, study_name: str | None = None
         g = [float(v) for v in archive.G[k]]
         f = archive.F[k]
         attrs: dict[str, Any] = {"id": cid, "status": archive.statuses[k]}
-        attrs.update({f"g_{n}": v for n, v in zip(archive.constraint_names, g)})
+        attrs.update({f"g_{n}": v for n, v in zip(archive.constraint_names, g, strict=True)})
         measured = archive.statuses[k] in _MEASURED and bool(np.all(np.isfinite(f)))
         if not measured:
-            attrs.update({f"f_{n}": (float(v) if math.isfinite(v) else None) for n, v in zip(OBJECTIVE_NAMES, f)})
+            attrs.update({f"f_{n}": (float(v) if math.isfinite(v) else None)
+                          for n, v in zip(OBJECTIVE_NAMES, f, strict=True)})
         system = {"constraints": g} if g and all(math.isfinite(v) for v in g) else {}
         trials.append(create_trial(
             state=TrialState.COMPLETE if measured else TrialState.FAIL,

@@ -47,7 +47,7 @@ def plot_objectives(archive: Archive, path: Path) -> dict[str, np.ndarray]:
     front = archive.front_indices()
     feasible = np.all(archive.G <= 0, axis=1) if archive.G.shape[1] else np.ones(len(archive.ids), bool)
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
-    for ax, (a, b) in zip(axes, PAIRS):
+    for ax, (a, b) in zip(axes, PAIRS, strict=True):
         ax.scatter(archive.F[~feasible, a], archive.F[~feasible, b], s=8, c="0.8", label="infeasible")
         ax.scatter(archive.F[feasible, a], archive.F[feasible, b], s=10, c="tab:blue", label="feasible")
         ax.scatter(archive.F[front, a], archive.F[front, b], s=36, c="tab:red", label="front")
@@ -73,7 +73,7 @@ def plot_parallel_coordinates(archive: Archive, path: Path) -> dict[str, np.ndar
     x = np.arange(len(archive.var_names))
     for i in front:
         ax.plot(x, scaled[i], "-o", alpha=0.7, lw=1)
-    ax.set_xticks(x, [f"log10 {n}" if w else n for n, w in zip(archive.var_names, wide)])
+    ax.set_xticks(x, [f"log10 {n}" if w else n for n, w in zip(archive.var_names, wide, strict=True)])
     ax.set_ylabel("scaled over all evaluations")
     ax.set_title(f"decision variables of the {len(front)} front members")
     _save(fig, path)
@@ -126,8 +126,8 @@ def plot_comparison(comparison: Comparison, path: Path) -> dict[str, np.ndarray]
     """Both fronts in one figure (pairwise objectives). Returns the two fronts drawn."""
     plt = _pyplot()
     fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
-    for ax, (a, b) in zip(axes, PAIRS):
-        for F, name, marker in zip(comparison.fronts, comparison.names, ("o", "s")):
+    for ax, (a, b) in zip(axes, PAIRS, strict=True):
+        for F, name, marker in zip(comparison.fronts, comparison.names, ("o", "s"), strict=True):
             ax.scatter(F[:, a], F[:, b], s=30, marker=marker, alpha=0.8, label=name)
         ax.set_xlabel(LABELS[OBJECTIVE_NAMES[a]])
         ax.set_ylabel(LABELS[OBJECTIVE_NAMES[b]])

@@ -227,7 +227,8 @@ function floats(b64) {
     });
   }
   function paramsText(r) {
-    return '[params]\n' + data.variables.map(v => v + ' = ' + r[v]).join('\n') + '\n\n[provenance]\nid = "' + r.id + '"\n';
+    return '[params]\n' + data.variables.map(v => v + ' = ' + r[v]).join('\n')
+      + '\n\n[provenance]\nid = "' + r.id + '"\n';
   }
   function show(id) {
     const r = data.front.find(x => x.id === id);

@@ -44,9 +44,9 @@ class Archive:
     def row(self, index: int) -> dict[str, Any]:
         """One evaluation as a flat dict (id, variables, objectives, constraints, status)."""
         out: dict[str, Any] = {"id": self.ids[index]}
-        out.update({n: float(v) for n, v in zip(self.var_names, self.P[index])})
-        out.update({n: float(v) for n, v in zip(OBJECTIVE_NAMES, self.F[index])})
-        out.update({f"g_{n}": float(v) for n, v in zip(self.constraint_names, self.G[index])})
+        out.update({n: float(v) for n, v in zip(self.var_names, self.P[index], strict=True)})
+        out.update({n: float(v) for n, v in zip(OBJECTIVE_NAMES, self.F[index], strict=True)})
+        out.update({f"g_{n}": float(v) for n, v in zip(self.constraint_names, self.G[index], strict=True)})
         out["status"] = self.statuses[index]
         return out
 

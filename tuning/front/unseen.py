@@ -74,7 +74,7 @@ def knee_on_steps(reader: RunReader, steps: list[Scenario]) -> StepResult:
     (``config.toml`` of the run directory; the steps replace its scenarios)."""
     archive = reader.archive()
     index = pick_index(archive, knee=True)
-    params = {name: float(v) for name, v in zip(archive.var_names, archive.P[index])}
+    params = {name: float(v) for name, v in zip(archive.var_names, archive.P[index], strict=True)}
     cfg = load_config(reader.path / "config.toml")
     evaluator = SimulationEvaluator(cfg)
     batch, _ = evaluator.simulate([Candidate(str(archive.ids[index]), params)], steps)

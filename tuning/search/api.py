@@ -62,7 +62,7 @@ class TuneResult:
 
     def params(self, index: int) -> dict[str, float]:
         """The decision variables of evaluation *index* as a ``[params]`` dict."""
-        return {n: float(v) for n, v in zip(self.var_names, self.X[index])}
+        return {n: float(v) for n, v in zip(self.var_names, self.X[index], strict=True)}
 
 
 def resolve_config(config: str | Path | TuneConfig, workers: int | None = None,

@@ -186,10 +186,12 @@ def _search(cfg: TuneConfig, out: Path, problem: TuningProblem, store: Store, re
                 replay_s = time.perf_counter() - t_start
 
             def on_chunk(part: list[int], res: EvaluationResult, todo: list[int] = todo, X: np.ndarray = X,
-                         params: list[dict[str, float]] = params) -> None:
+                         params: list[dict[str, float]] = params, gen: int = gen,
+                         cands: list[Candidate] = cands) -> None:
                 rows = [todo[k] for k in part]
                 store.add(gen, rows, X[rows], [params[k] for k in rows], res)
-                if callback is not None and _wants_stop(callback, callback.on_chunk(gen, [cands[k].id for k in rows], res)):
+                if callback is not None and _wants_stop(callback,
+                                                        callback.on_chunk(gen, [cands[k].id for k in rows], res)):
                     raise _Stopped
 
             t_eval = time.perf_counter()
@@ -234,8 +236,8 @@ def _search(cfg: TuneConfig, out: Path, problem: TuningProblem, store: Store, re
     knee = None
     if len(f_ids):
         k = knee_index(f_F)
-        knee = {"id": f_ids[k], **{n: float(v) for n, v in zip(problem.names, f_P[k])},
-                **{n: float(v) for n, v in zip(OBJECTIVE_NAMES, f_F[k])}}
+        knee = {"id": f_ids[k], **{n: float(v) for n, v in zip(problem.names, f_P[k], strict=True)},
+                **{n: float(v) for n, v in zip(OBJECTIVE_NAMES, f_F[k], strict=True)}}
     summary = RunSummary(
         name=cfg.run.name, out=out, n_evals=store.count(), front_size=len(f_ids),
         hypervolume=hypervolume(f_F, ref), knee=knee, wall_s=wall, eval_s=eval_total,

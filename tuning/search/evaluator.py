@@ -32,7 +32,7 @@ from tuning.sim.plants import loop_setup, make_plant
 from tuning.sim.scenarios import Perturbation, ScenarioArrays, scenario_arrays
 
 
-class Status(str, enum.Enum):
+class Status(enum.StrEnum):
     COMPLETE = "COMPLETE"
     RETRIED = "RETRIED"
     CANDIDATE_FAULT = "CANDIDATE_FAULT"

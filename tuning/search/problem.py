@@ -58,7 +58,7 @@ class TuningProblem(Problem):
         X = np.atleast_2d(np.asarray(X, float))
         values = np.where(self.log, 10.0 ** X, X)
         values = np.clip(values, self.natural_lower, self.natural_upper)
-        return [{n: float(v) for n, v in zip(self.names, row)} for row in values]
+        return [{n: float(v) for n, v in zip(self.names, row, strict=True)} for row in values]
 
     def encode(self, params: dict) -> np.ndarray:
         """A parameter dict (natural units; every decision variable) -> search coordinates."""
@@ -66,7 +66,7 @@ class TuningProblem(Problem):
         if missing:
             raise ValueError(f"params.{missing[0]}: missing")
         out = []
-        for n, lg, lo, hi in zip(self.names, self.log, self.natural_lower, self.natural_upper):
+        for n, lg, lo, hi in zip(self.names, self.log, self.natural_lower, self.natural_upper, strict=True):
             v = float(params[n])
             if not math.isfinite(v) or v < lo or v > hi:
                 raise ValueError(f"params.{n}: {v} outside the bounds [{lo}, {hi}]")

@@ -65,7 +65,7 @@ def plot_pareto(out: Path, F_all: np.ndarray, G_all: np.ndarray, F_front: np.nda
 
     feas = feasible_mask(G_all)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
-    for ax, (a, b) in zip(axes, ((0, 1), (0, 2))):
+    for ax, (a, b) in zip(axes, ((0, 1), (0, 2)), strict=True):
         ax.scatter(F_all[~feas, a], F_all[~feas, b], s=8, c="0.8", label="infeasible")
         ax.scatter(F_all[feas, a], F_all[feas, b], s=10, c="tab:blue", label="feasible")
         if len(F_front):

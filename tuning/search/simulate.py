@@ -45,8 +45,8 @@ class SimulationResult:
 
     def rows(self) -> list[dict[str, object]]:
         """One dict per scenario: scenario, set, the metrics by name, status (as metrics.csv)."""
-        return [{"scenario": n, "set": s, **{m: float(v) for m, v in zip(METRIC_NAMES, row)}, "status": st}
-                for n, s, row, st in zip(self.scenarios, self.sets, self.metrics, self.statuses)]
+        return [{"scenario": n, "set": s, **{m: float(v) for m, v in zip(METRIC_NAMES, row, strict=True)}, "status": st}
+                for n, s, row, st in zip(self.scenarios, self.sets, self.metrics, self.statuses, strict=True)]
 
 
 def _params(problem: TuningProblem, params: str | Path | dict | None) -> dict[str, float]:
@@ -124,7 +124,7 @@ def simulate(
         with open(folder / "metrics.csv", "w", newline="") as fh:
             w = csv.writer(fh)
             w.writerow(["scenario", "set", *METRIC_NAMES, "status"])
-            for name, kind, row, st in zip(names, sets, result.metrics, statuses):
+            for name, kind, row, st in zip(names, sets, result.metrics, statuses, strict=True):
                 w.writerow([name, kind, *[f"{v:.9g}" for v in row], st])
     return result
 

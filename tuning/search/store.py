@@ -131,7 +131,7 @@ class Store:
                 cur = self.con.execute(q, part)
                 names = [d[0] for d in cur.description]
                 for row in cur.fetchall():
-                    out[row[0]] = dict(zip(names, row))
+                    out[row[0]] = dict(zip(names, row, strict=True))
         return out
 
     def ids_of_generation(self, gen: int) -> list[str]:
@@ -171,7 +171,7 @@ class Store:
         with sqlite_errors_named(self.path):
             cur = self.con.execute("SELECT * FROM evaluations ORDER BY gen, idx")
             names = [d[0] for d in cur.description]
-            rows = [dict(zip(names, r)) for r in cur.fetchall()]
+            rows = [dict(zip(names, r, strict=True)) for r in cur.fetchall()]
         ids = [r["id"] for r in rows]
         P = np.array([[r[n] for n in self.var_names] for r in rows], float).reshape(len(rows), len(self.var_names))
         F = np.array([[r[f"f_{n}"] for n in OBJECTIVE_NAMES] for r in rows], float).reshape(len(rows), 3)

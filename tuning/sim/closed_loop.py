@@ -488,7 +488,8 @@ def run_batch(
 ):  # pragma: no cover - compiled
     """All candidates c x scenarios s: plant_params (S, P), states (C, S, n), seeds (C, S),
     tables stacked over C and the local models M (phi (C, M, n_p, pc, pc), ...; eq1_set (M, pc),
-    thresholds (M - 1,): the schedule, see :func:`schedule_index`), pid_gains (C, 5), u0 (S,), starts/targets (S,), n_steps (S,)
+    thresholds (M - 1,): the schedule, see :func:`schedule_index`), pid_gains (C, 5), u0 (S,),
+    starts/targets (S,), n_steps (S,)
     (outputs padded to the longest: y_out/x_out/u_out (C, S, N), xhat_out (C, S, N, p));
     pattern (5,): the adaptive input set (:mod:`mptsc.adaptive_inputs`; pattern[0] = 0: the
     fixed set ``inputs``), which then rewrites ``inputs`` on every sample; shift_bounds: see

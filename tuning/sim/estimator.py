@@ -50,7 +50,8 @@ def observer_poles(A: np.ndarray, dt: float, speed: float, disturbance_speed: fl
     return np.append(model, np.exp(s * dt))
 
 
-def build_observer(obs_cfg: ObserverConfig, A: np.ndarray, B: np.ndarray, dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def build_observer(obs_cfg: ObserverConfig, A: np.ndarray, B: np.ndarray,
+                   dt: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(Φ (po, po), Γ (po,), L (po,)) of the observer described by ``obs_cfg``
     (:class:`tuning.sim.config.ObserverConfig`) for the continuous model A (p, p), B (p,)."""
     A_o, B_o = observer_model(A, B, obs_cfg.disturbance)

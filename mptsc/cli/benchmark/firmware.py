@@ -95,7 +95,7 @@ def _upload(args: argparse.Namespace, ecfg: EmulatorConfig, tcfg: TuneConfig) ->
     bus_config = {"interface": "socketcan", "channel": args.channel}
     try:
         open_bus(bus_config, windows=[ecfg.base_id]).shutdown()
-    except Exception as exc:  # no vcan: the figure is skipped
+    except Exception as exc:  # noqa: BLE001 - no vcan: the figure is skipped
         print(f"upload throughput on {args.channel}: skipped (no SocketCAN: {type(exc).__name__}: {exc})")
         return
     from hil.config.ident import ident_config_hash

@@ -82,8 +82,10 @@ def run(args: argparse.Namespace) -> int:
     s2 = r2["summary"]
     print(f"job: {args.config}  pop {cfg.algorithm.pop_size} x {cfg.algorithm.n_gen} gen = {s2.n_evals} evaluations, "
           f"chunk {cfg.parallel.chunk_size}")
-    print(f"1 worker : {r1['rate']:8.1f} evals/s  (evaluation {r1['eval_s']:.2f} s of {r1['gen_s']:.2f} s in generations)")
-    print(f"2 workers: {r2['rate']:8.1f} evals/s  (evaluation {r2['eval_s']:.2f} s of {r2['gen_s']:.2f} s in generations)")
+    print(f"1 worker : {r1['rate']:8.1f} evals/s  "
+          f"(evaluation {r1['eval_s']:.2f} s of {r1['gen_s']:.2f} s in generations)")
+    print(f"2 workers: {r2['rate']:8.1f} evals/s  "
+          f"(evaluation {r2['eval_s']:.2f} s of {r2['gen_s']:.2f} s in generations)")
     print(f"speed-up 2 vs 1 workers: {speedup:.2f}x  (target >= 1.7x)")
     print(f"per-generation overhead outside evaluation (2 workers): {overhead:.1f} %  (target < 10 %)")
     print(f"hypervolume NSGA-II {s2.hypervolume:.6g} (front {s2.front_size})  vs random search "

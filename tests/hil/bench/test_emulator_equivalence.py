@@ -110,8 +110,8 @@ def test_model_set_sliced_equals_one_call_simulation(slice_s: float) -> None:
     for ch in CHANNELS:
         assert np.array_equal(rec[ch], sim[ch]), ch
     small = str(REPO / "configs" / "valve_model_small.toml")
-    single = SimModel(short_config(**{"model.source": small, "controller.ramp_points": 0}), sensor_noise=False, run_seed=1).simulate(
-        p32, multi.scenario_table()[1])
+    single = SimModel(short_config(**{"model.source": small, "controller.ramp_points": 0}), sensor_noise=False,
+                      run_seed=1).simulate(p32, multi.scenario_table()[1])
     assert not np.array_equal(single["u"], sim["u"])
 
 

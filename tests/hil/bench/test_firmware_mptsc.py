@@ -264,7 +264,7 @@ def _two_model_states(setup, rng: np.random.Generator, n: int) -> tuple[np.ndarr
     sign = rng.choice([-1.0, 1.0], n)
     z[near, 0] = (ref[near] - setup.x_op) - sign[near] * (setup.thresholds[0] + rng.integers(-2, 3, near.sum())
                                                          * np.spacing(setup.thresholds[0]))
-    model = np.array([schedule_index(setup.thresholds, r - setup.x_op, x1) for r, x1 in zip(ref, z[:, 0])])
+    model = np.array([schedule_index(setup.thresholds, r - setup.x_op, x1) for r, x1 in zip(ref, z[:, 0], strict=True)])
     x_f = (ref - setup.x_op)[:, None] * setup.eq1_set[model]
     return np.ascontiguousarray(z), np.ascontiguousarray(x_f), ref
 
@@ -282,7 +282,7 @@ def test_schedule_picks_the_documented_model(lib2, setup2) -> None:
         assert scheduled_model(setup2.thresholds, ref_dev, x1) == want
     rng = np.random.default_rng(6)
     z, _, ref = _two_model_states(setup2, rng, 5000)
-    for r, x1 in zip(ref, z[:, 0]):
+    for r, x1 in zip(ref, z[:, 0], strict=True):
         want = schedule_index(setup2.thresholds, r - setup2.x_op, x1)
         assert lib2.mptsc_schedule(r - setup2.x_op, x1) == want == scheduled_model(setup2.thresholds,
                                                                                      r - setup2.x_op, x1)

@@ -153,7 +153,7 @@ def test_foreign_frames_at_a_high_rate(vcan_channel, tmp_path) -> None:
                     "IDLE heartbeat after the blast", start=n)
         hb.wait_for(lambda f: True, 5.0 * SLACK, "a further heartbeat", start=len(hb.frames))
         during = [t for t, _ in hb.heartbeats() if t_blast <= t <= t_end]
-        gaps = [b - a for a, b in zip(during, during[1:])]
+        gaps = [b - a for a, b in zip(during, during[1:], strict=False)]
         print(f"heartbeats during the blast: {len(during)}, largest gap {max(gaps, default=0.0) * 1000:.0f} ms")
         assert len(during) >= 2 and max(gaps) < 1.0 * SLACK, (len(during), max(gaps, default=None))
     finally:
@@ -175,7 +175,8 @@ import can
 from hil.host.client import BenchClient
 from hil.protocol.bus import window_filters
 from hil.protocol.params import BenchParams
-channel, chash, lease_s, reply_s, scenario = sys.argv[1], int(sys.argv[2], 0), float(sys.argv[3]), float(sys.argv[4]), int(sys.argv[5])
+channel, chash, lease_s, reply_s, scenario = (sys.argv[1], int(sys.argv[2], 0), float(sys.argv[3]), float(sys.argv[4]),
+                                              int(sys.argv[5]))
 bus = can.Bus(interface="socketcan", channel=channel, can_filters=window_filters([0x100]))
 cl = BenchClient(bus, config_hash=chash, lease_s=lease_s, reply_timeout_s=reply_s)
 cl.preflight(timeout_s=10.0)

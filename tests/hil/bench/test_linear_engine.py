@@ -28,8 +28,8 @@ ONE_MODEL = REPO / "configs" / "valve_sim_one_model.toml"
 
 def _bench_config(tmp_path: Path, *, noise: bool = False, more: str = "") -> Path:
     cfg = tmp_path / "bench.toml"
-    cfg.write_text(f'extends = "{ONE_MODEL}"\n\n[bench]\n{more}\n[bench.settings]\nsensor_noise = {str(noise).lower()}\n',
-                   encoding="utf-8")
+    cfg.write_text(f'extends = "{ONE_MODEL}"\n\n[bench]\n{more}\n'
+                   f'[bench.settings]\nsensor_noise = {str(noise).lower()}\n', encoding="utf-8")
     return cfg
 
 

@@ -14,7 +14,8 @@ def test_hash_sees_every_model_the_schedule_and_the_map(tmp_path):
     variants = {
         "same": ms,
         "threshold": ms.model_copy(update={"schedule": ms.schedule.model_copy(update={"thresholds_percent": [30.0]})}),
-        "second model": ms.model_copy(update={"models": [ms.models[0], ms.models[1].model_copy(update={"a2": 1700.0})]}),
+        "second model": ms.model_copy(
+            update={"models": [ms.models[0], ms.models[1].model_copy(update={"a2": 1700.0})]}),
         "map": ms.model_copy(update={"static_map": StaticMapConfig(x_percent=[-1.0, 1.0], u_percent=[0.0, 0.5])}),
     }
     hashes = {}

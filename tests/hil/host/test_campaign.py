@@ -48,7 +48,8 @@ def test_campaign_config_errors(tmp_path: Path) -> None:
     with pytest.raises(ValueError, match="names must be unique"):
         load_campaign(p)
     text = p.read_text().replace("[robustness]\nenabled = false", "[robustness]\nenabled = true")
-    p.write_text(text.replace('name = "a"\ninterface = "virtual"\nchannel = "y"', 'name = "b"\ninterface = "virtual"\nchannel = "y"'))
+    p.write_text(text.replace('name = "a"\ninterface = "virtual"\nchannel = "y"',
+                              'name = "b"\ninterface = "virtual"\nchannel = "y"'))
     with pytest.raises(ValueError, match="robustness.enabled"):
         load_campaign(p)
 

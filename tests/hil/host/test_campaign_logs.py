@@ -34,7 +34,7 @@ def _frames_mf4(path: Path) -> list[tuple[int, bytes]]:
         ids = sig.samples["CAN_DataFrame.ID"].astype(np.int64) & 0x1FFFFFFF
         n = sig.samples["CAN_DataFrame.DataLength"].astype(int)
         data = sig.samples["CAN_DataFrame.DataBytes"]
-        frames = [(int(i), bytes(d[:k])) for i, d, k in zip(ids, data, n)]
+        frames = [(int(i), bytes(d[:k])) for i, d, k in zip(ids, data, n, strict=True)]
         for other in ("CAN_ErrorFrame", "CAN_RemoteFrame"):
             assert mdf.get(other).samples.size == 0
     return frames

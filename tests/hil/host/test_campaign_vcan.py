@@ -81,7 +81,7 @@ class Emulators:
     def stop(self) -> list[int]:
         """Terminate; returns the experiments each emulator ran (from its summary line)."""
         counts = []
-        for p, lines in zip(self.procs, self.lines):
+        for p, lines in zip(self.procs, self.lines, strict=True):
             if p.poll() is None:
                 p.send_signal(signal.SIGTERM)
             rest = p.communicate(timeout=60)[0]

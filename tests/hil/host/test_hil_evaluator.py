@@ -30,8 +30,9 @@ from tuning.sim.sim_model import SimModel
 def _evaluator(cfg, settings, host_bus, run_dir=None, screen=True, **policy):
     runner = BenchRunner("b0", base_id=0x100, config_hash=ident_config_hash(cfg, settings), bus=host_bus,
                          run_dir=run_dir, policy=RetryPolicy(**policy))
-    return HilEvaluator(SimModel(cfg, sensor_noise=settings.sensor_noise, run_seed=cfg.algorithm.seed), ThreadBenchPool([runner]),
-                        settings=settings, screen=screen, journal=Journal(run_dir) if run_dir else None)
+    return HilEvaluator(SimModel(cfg, sensor_noise=settings.sensor_noise, run_seed=cfg.algorithm.seed),
+                        ThreadBenchPool([runner]), settings=settings, screen=screen,
+                        journal=Journal(run_dir) if run_dir else None)
 
 
 @pytest.fixture

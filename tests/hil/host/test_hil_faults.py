@@ -38,7 +38,8 @@ def test_hundreds_of_experiments_through_faulty_bus(bus_factory, seed: int) -> N
     host_bus = FaultyBus(bus_factory(interface="virtual", channel=channel), inj_host)
     rng = np.random.default_rng(seed)
     # a handful of distinct candidates x both short scenarios; expected records from the simulation
-    cands = [dict(GOOD, q11=float(q), zeta=float(z)) for q, z in zip(rng.uniform(1, 10, 4), rng.uniform(5, 50, 4))]
+    cands = [dict(GOOD, q11=float(q), zeta=float(z))
+             for q, z in zip(rng.uniform(1, 10, 4), rng.uniform(5, 50, 4), strict=True)]
     table = sim.scenario_table()
     expected = {}
     for ci, c in enumerate(cands):

@@ -24,7 +24,7 @@ PAYLOADS = [bytes(8), bytes([0xFF] * 8), bytes(range(1, 9)), bytes([0, 0, 0, 0, 
 def _decode(db, frame_id: int, data: bytes):
     try:
         return repr(db.decode_message(frame_id, data, scaling=False, decode_choices=False))  # repr: nan == nan
-    except Exception as exc:  # both databases must fail alike
+    except Exception as exc:  # noqa: BLE001 - both databases must fail alike
         return type(exc).__name__
 
 

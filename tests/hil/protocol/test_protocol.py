@@ -86,11 +86,13 @@ finite_pos = st.floats(0.0, 1e6, allow_nan=False, width=32)
 @settings(max_examples=200, deadline=None)
 @given(
     q11=finite_pos, q22=finite_pos, zeta=finite_pos,
-    lam=st.floats(0.0010000000474974513, 1e3, width=32), t_p=st.floats(0.00009999999747378752, 10.0, width=32), scen=u32,
+    lam=st.floats(0.0010000000474974513, 1e3, width=32), t_p=st.floats(0.00009999999747378752, 10.0, width=32),
+    scen=u32,
 )
 def test_param_frames_and_ack_round_trip(q11, q22, zeta, lam, t_p, scen) -> None:
     p = BenchParams(q11, q22, zeta, lam, t_p, scen).as_float32()
-    for idx, (off, name, val) in enumerate(zip(protocol.PARAM_OFFSETS, protocol.PARAM_SIGNALS, p.values())):
+    for idx, (off, name, val) in enumerate(zip(protocol.PARAM_OFFSETS, protocol.PARAM_SIGNALS, p.values(),
+                                               strict=True)):
         f = codec.decode(codec.encode(off, session_id=5, **{name: val}))
         assert f[name] == val
         ack = codec.decode(codec.encode(Offset.PARAM_ACK, param_index=idx, **{name: val}))

@@ -134,6 +134,9 @@ def test_block_layout() -> None:
     assert data[0]["frame_no"] == 128 and data[-1]["n_frames"] == 6
     assert data[-1]["crc"] == zlib.crc32(rec[768:800])
     assert data[5]["chunk"] == rec[798:800] + bytes(4)  # zero padded
-    as_bytes = lambda ms: [(m.arbitration_id, bytes(m.data)) for m in ms]
+
+    def as_bytes(ms):
+        return [(m.arbitration_id, bytes(m.data)) for m in ms]
+
     assert as_bytes(s.handle_request(3, 0b1111)) == as_bytes(s.block_frames(3) + s.block_frames(4))
     assert c.decode(s.handle_request(0, 0)[0]).offset is Offset.UPLOAD_INFO

@@ -124,7 +124,7 @@ def test_identification_on_valve(area, limit):
     else:
         assert np.ptp(x) > 100.0
     model, rep = identify_from_trace(tr, area)
-    print(area, "held-out NRMSE %.2f %%" % rep["nrmse_holdout_percent"])
+    print(area, f"held-out NRMSE {rep['nrmse_holdout_percent']:.2f} %")
     assert rep["nrmse_holdout_percent"] < limit
     # dominant dynamics of the order of the closed-loop data-sheet figures (tens to hundreds of Hz)
     p = model.poles()

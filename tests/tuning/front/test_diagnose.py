@@ -149,7 +149,7 @@ def test_two_models_each_sample_uses_the_model_that_served_it():
     setup = SimulationEvaluator(cfg).setup
     tables = [candidate_tables(setup, VALVE, m) for m in range(2)]
     k = int(diag.scenarios[0].offsets[0])
-    for sc, sd in zip(large, diag.scenarios):
+    for sc, sd in zip(large, diag.scenarios, strict=True):
         assert sd.model_share.shape == (2,) and np.all(sd.model_share > 0.01)
         z, _, rows = controller_inputs(setup, sd.xhat, sd.u, float(sd.u[0]), sc.target, 0)
         models = scheduled_models(setup, sd.xhat[rows, 0], sc.target)

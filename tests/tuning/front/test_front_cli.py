@@ -161,7 +161,7 @@ def test_report_of_a_real_run_in_headless_chromium(run_dir, tmp_path):
         plotted = page.evaluate("() => { const gd = document.getElementById('pair-0-1');"
                                 " return {ids: gd.data[0].customdata, x: gd.data[0].x, y: gd.data[0].y}; }")
         assert sorted(plotted["ids"]) == sorted(archive.ids[i] for i in front)
-        for cid, x, y in zip(plotted["ids"], plotted["x"], plotted["y"]):
+        for cid, x, y in zip(plotted["ids"], plotted["x"], plotted["y"], strict=True):
             k = archive.ids.index(cid)
             assert (x, y) == (archive.F[k, 0], archive.F[k, 1])
         target = len(plotted["ids"]) // 2

@@ -40,12 +40,13 @@ def test_study_reloads_with_the_archive(run_dir, tmp_path, capsys):
     assert all(t.state is optuna.trial.TrialState.COMPLETE for t in trials)
     np.testing.assert_array_equal([t.values for t in trials], archive.F)
     np.testing.assert_allclose([[t.params[n] for n in archive.var_names] for t in trials], archive.P, rtol=1e-12)
-    for t, g in zip(trials, archive.G):
+    for t, g in zip(trials, archive.G, strict=True):
         assert t.system_attrs["constraints"] == list(g)
         assert [t.user_attrs[f"g_{n}"] for n in archive.constraint_names] == list(g)
     # Optuna's own Pareto front is the archive's feasible front
     front = {archive.ids[i] for i in archive.front_indices()}
-    feasible_best = {t.user_attrs["id"] for t in study.best_trials if max(t.system_attrs["constraints"], default=0) <= 0}
+    feasible_best = {t.user_attrs["id"] for t in study.best_trials
+                     if max(t.system_attrs["constraints"], default=0) <= 0}
     assert feasible_best == front
     # a second export into the same study name is refused, not merged
     assert main(["front", "export", str(run_dir), "--optuna", url, "--study", "tiny"]) == 1

@@ -109,7 +109,7 @@ def test_adaptive_batch_matches_single_loops() -> None:
                 dataclasses.replace(ADAPTIVE, input_set="equidistant")]
     tables = [pc.build_tables(p, 11) for p in variants]
     patterns = [pc.input_pattern(p, 11) for p in variants]
-    singles = [pc.mptsc_closed_loop(t, pt) for t, pt in zip(tables, patterns)]
+    singles = [pc.mptsc_closed_loop(t, pt) for t, pt in zip(tables, patterns, strict=True)]
     for parallel in (False, True):
         x, u = pc.batch_closed_loops(tables, parallel=parallel, patterns=patterns)
         for i in range(len(variants)):

@@ -132,7 +132,7 @@ def test_simulate_gives_the_metrics_and_files_of_the_cli(tmp_path):
         rows = list(csv.DictReader(fh))
     assert [row["scenario"] for row in rows] == res.scenarios
     assert [row["status"] for row in rows] == res.statuses
-    for row, mine in zip(rows, res.rows()):
+    for row, mine in zip(rows, res.rows(), strict=True):
         for key in ("rise_time_s", "settling_time_s", "overshoot_pct"):
             assert float(row[key]) == pytest.approx(mine[key], rel=1e-8)
     # params as a dict give what the same values in a file give; nothing written with out=None

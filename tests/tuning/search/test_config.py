@@ -25,7 +25,8 @@ from tuning.search.config import load_config
     ],
 )
 def test_config_errors_name_the_field(tmp_path, overrides, field):
-    path = write_config(tmp_path / "bad.toml", **overrides) if "nan" not in repr(overrides) and "inf" not in repr(overrides) else None
+    finite = "nan" not in repr(overrides) and "inf" not in repr(overrides)
+    path = write_config(tmp_path / "bad.toml", **overrides) if finite else None
     if path is None:  # TOML writer: nan/inf literals
         from tests.tuning.tune_helpers import LINEAR
 

@@ -51,7 +51,8 @@ def test_front_csv_is_the_archive_front_and_hv_never_decreases(tmp_path):
     F = np.column_stack([cols["rise_time_s"], cols["settling_time_s"], cols["overshoot_pct"]])
     assert len(non_dominated(F)) == len(F)  # mutually non-dominated
     con = sqlite3.connect(s.out / "evaluations.sqlite")
-    rows = con.execute("SELECT id, f_rise_time_s, f_settling_time_s, f_overshoot_pct, g_overshoot_pct, g_sse FROM evaluations").fetchall()
+    rows = con.execute("SELECT id, f_rise_time_s, f_settling_time_s, f_overshoot_pct, g_overshoot_pct, g_sse "
+                       "FROM evaluations").fetchall()
     hv = [r[0] for r in con.execute("SELECT hv FROM generations ORDER BY gen")]
     ref = con.execute("SELECT value FROM meta WHERE key='reference_point'").fetchone()
     con.close()
@@ -59,7 +60,7 @@ def test_front_csv_is_the_archive_front_and_hv_never_decreases(tmp_path):
     all_G = np.array([r[4:6] for r in rows])
     expect = sorted(rows[i][0] for i in archive_front(all_F, all_G))
     assert sorted(ids) == expect
-    assert all(b >= a - 1e-12 for a, b in zip(hv, hv[1:])) and len(hv) == 4
+    assert all(b >= a - 1e-12 for a, b in zip(hv, hv[1:], strict=False)) and len(hv) == 4
     assert s.hypervolume == pytest.approx(hypervolume(F, np.array(eval(ref[0]))))
     for name in ("pareto.png", "convergence.png", "summary.json"):
         assert (s.out / name).is_file()

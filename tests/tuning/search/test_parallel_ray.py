@@ -193,7 +193,8 @@ plain = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
 plain["RAY_USAGE_STATS_ENABLED"] = "0"
 tmp = tempfile.mkdtemp(prefix="ray-", dir="/tmp")
 address = "127.0.0.1:6399"
-installed = subprocess.run([sys.executable, "-c", "import mptsc, os; print(os.path.dirname(os.path.dirname(mptsc.__file__)))"],
+installed = subprocess.run([sys.executable, "-c",
+                            "import mptsc, os; print(os.path.dirname(os.path.dirname(mptsc.__file__)))"],
                            env=plain, cwd="/", capture_output=True, text=True).stdout.strip()
 hidden = sorted({repo, installed} - {""})
 run = lambda *a, **k: subprocess.run(*a, capture_output=True, text=True, cwd="/", **k)

@@ -142,7 +142,8 @@ def test_an_archive_of_another_seed_or_with_foreign_rows_is_refused(finished_run
         _resume_with_other_seed(run)
     run2 = _copy(finished_run, tmp_path / "run2")
     _sql(run2, "INSERT INTO evaluations (id, gen, idx, x) SELECT 'g1-i8', 1, 8, x FROM evaluations WHERE id = 'g1-i0'")
-    with pytest.raises(ReplayMismatch, match="generation 1, candidate g1-i8: archived, but the algorithm asks for only 8"):
+    with pytest.raises(ReplayMismatch,
+                       match="generation 1, candidate g1-i8: archived, but the algorithm asks for only 8"):
         run_tune(small_config(**{"algorithm.n_gen": N_GEN}), run2, resume=True, finalize=False)
     run3 = _copy(finished_run, tmp_path / "run3")
     _sql(run3, "UPDATE evaluations SET x = 'not json' WHERE id = 'g1-i4'")

@@ -9,15 +9,14 @@ import numpy as np
 import pytest
 
 from tests.tuning.tune_helpers import REPO, mptsc
-
-asammdf = pytest.importorskip("asammdf")
-
-from tuning.sim.measurement_mf4 import (
+from tuning.sim.measurement_mf4 import (  # imports asammdf only when a file is written or read
     CHANNELS,
     VALVE_UNITS,
     read_measurement,
     write_measurement,
 )
+
+asammdf = pytest.importorskip("asammdf")
 
 
 def test_round_trip_channels_units_metadata(tmp_path: Path) -> None:

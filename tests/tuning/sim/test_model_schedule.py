@@ -89,5 +89,6 @@ def test_model_set_changes_the_loop():
     for extra in (small, {"model.source": str(MODELS), "controller.ramp_points": 0}):
         cfg = load_config(REPO / "configs" / "valve_sim.toml", {**sc, **extra})
         ev = SimulationEvaluator(cfg)
-        runs.append(ev.simulate([Candidate("c", {"q11": 3.0, "q22": 1e-5, "zeta": 20.0, "lambda": 0.8, "t_p": 0.002})], cfg.scenarios.train)[0].u[0, 0])
+        cand = Candidate("c", {"q11": 3.0, "q22": 1e-5, "zeta": 20.0, "lambda": 0.8, "t_p": 0.002})
+        runs.append(ev.simulate([cand], cfg.scenarios.train)[0].u[0, 0])
     assert not np.array_equal(runs[0], runs[1])
