@@ -1,6 +1,6 @@
 """What the documentation names exists: repository paths, dotted module names, ``mptsc`` command lines.
 
-Sources: ``README.md``, ``CHANGELOG.md`` and ``docs/**/*.md`` (their whole text), and the comments
+Sources: ``README.md``, ``CHANGELOG.md``, ``CONTRIBUTING.md`` and ``docs/**/*.md`` (their whole text), and the comments
 and docstrings of the repository's ``.py``, ``.c``, ``.h`` and ``.sh`` files (plus the extension-less
 bash scripts ``tests/run`` and ``.ci/run``); hidden folders, ``__pycache__``, ``build`` and
 ``*.egg-info`` are not read. Every test is parametrized by file, and a failure names ``file:line``.
@@ -100,7 +100,7 @@ def _walk(suffixes: tuple[str, ...]) -> list[Path]:
 
 
 def _markdown_files() -> list[Path]:
-    files = [ROOT / "README.md", ROOT / "CHANGELOG.md"]
+    files = [ROOT / "README.md", ROOT / "CHANGELOG.md", ROOT / "CONTRIBUTING.md"]
     return [f for f in files if f.exists()] + sorted((ROOT / "docs").rglob("*.md"))
 
 

@@ -4,6 +4,7 @@ wrapper of the shared library (no bus: frames in, frames out, a simulated micros
 from __future__ import annotations
 
 import ctypes as C
+import fcntl
 import os
 import subprocess
 import sys
@@ -24,12 +25,17 @@ ONE_MODEL_CONFIG = REPO / "configs" / "valve_sim_one_model.toml"
 def make(build: str, *targets: str, step: str = "double", sanitize: bool = False,
          config: Path = DEFAULT_CONFIG) -> Path:
     """Run ``make -C hil/firmware`` into ``build/BUILD`` (this tree's mptsc generates the
-    config header); returns the build folder."""
+    config header), holding a lock on that build; returns the build folder."""
     out = FIRMWARE / "build" / build
     env = {**os.environ, "PYTHONPATH": str(REPO) + os.pathsep + os.environ.get("PYTHONPATH", "")}
     cmd = ["make", "-s", "-C", str(FIRMWARE), f"BUILD={out}", f"STEP={step}", f"BENCH_CONFIG={config}",
            f"MPTSC={sys.executable} -m mptsc", f"SANITIZE={int(sanitize)}", *targets]
-    proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    # one build of a folder at a time: pytest-xdist workers (and the vcan suite in user-mode Linux
+    # beside the host suite) may ask for the same build at once
+    with open(out.parent / f".{build}.lock", "w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)
+        proc = subprocess.run(cmd, env=env, capture_output=True, text=True)
     if proc.returncode != 0:
         raise RuntimeError(f"{' '.join(cmd)} failed:\n{proc.stdout}\n{proc.stderr}")
     return out

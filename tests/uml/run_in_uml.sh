@@ -78,10 +78,10 @@ mkdir -p "$RUN/guest-tmp"
 trap 'rm -rf "$RUN"' EXIT
 SHM_DIR=/dev/shm; [ -d "$SHM_DIR" ] && [ -w "$SHM_DIR" ] || SHM_DIR="$RUN"
 
-# boot BIN with init script INIT; console to stdout (CRs stripped)
+# boot BIN with init script INIT; console to stdout (CRs stripped, line by line: sed -u)
 boot() { # BIN INIT UMID
     TMPDIR="$SHM_DIR" timeout -k 10 "$TIMEOUT" "$1" mem="$MEM" rootfstype=hostfs rootflags=/ rw \
-        quiet uml_dir="$RUN" umid="$3" init="$2" con=null con0=fd:0,fd:1 </dev/null 2>&1 | tr -d '\r'
+        quiet uml_dir="$RUN" umid="$3" init="$2" con=null con0=fd:0,fd:1 </dev/null 2>&1 | sed -u 's/\r//g'
     return "${PIPESTATUS[0]}"
 }
 
