@@ -8,7 +8,9 @@
   replaces the parent's. Chains are allowed; a cycle or a missing parent is a
   :class:`~mptsc.errors.ConfigError` naming the chain. A relative file name *inside* a config
   (e.g. a model file) resolves against the folders of the chain (:func:`config_folders`), the
-  loaded file's first, then its parents', then the working directory.
+  loaded file's first, then its parents', then the working directory. A bare file name found
+  nowhere there (and an ``extends`` parent not beside the file) is the shipped config of that
+  name (:mod:`mptsc.shipped_configs`), so a config anywhere can say ``extends = "valve_sim.toml"``.
 * :func:`validate` / :func:`load_toml` - a dict or file validated against a schema; every error
   is reported with its dotted field path in one format (``a.b: msg; c: msg``), prefixed with the
   table the schema covers.
@@ -28,6 +30,7 @@ import tomli_w
 from pydantic import BaseModel, ConfigDict, ValidationError
 
 from mptsc.errors import ConfigError
+from mptsc.shipped_configs import shipped_file
 
 __all__ = [
     "EXTENDS",
@@ -109,6 +112,8 @@ def _read_chain(path: str | Path, what: str) -> tuple[dict[str, Any], list[Path]
         if not nxt.is_absolute():
             nxt = p.parent / nxt
         if not nxt.is_file():
+            nxt = shipped_file(parent) or nxt  # a bare name: the shipped config of that name
+        if not nxt.is_file():
             names = " -> ".join(str(c) for c in chain)
             raise ConfigError(f"{p}: {EXTENDS}: parent file not found: {nxt} (chain {names})")
         p = nxt
@@ -177,7 +182,9 @@ def load_toml(path: str | Path, model: type[M], *, table: str | None = None, wha
 def resolve_path(value: str, base: Path | Sequence[Path] | None) -> Path:
     """A path from a config: absolute, else relative to the first folder of *base* (the
     config's folder, or its chain's folders, :func:`config_folders`) where it exists, else
-    relative to the working directory."""
+    relative to the working directory if it exists there, else - a bare name - the shipped
+    config of that name (:func:`mptsc.shipped_configs.shipped_file`), else the path relative to the
+    working directory (the caller reports it missing)."""
     p = Path(value)
     if p.is_absolute():
         return p
@@ -185,7 +192,9 @@ def resolve_path(value: str, base: Path | Sequence[Path] | None) -> Path:
     for folder in folders:
         if (folder / p).exists():
             return folder / p
-    return p
+    if p.exists():
+        return p
+    return shipped_file(value) or p
 
 
 def set_dotted(data: dict[str, Any], key: str, value: object) -> None:

@@ -35,8 +35,9 @@ class PlantConfig(StrictModel):
     a0: float = 1.0
     measurement_noise_std: float = Field(default=0.0, ge=0.0)
     sample_time_s: float = Field(default=1e-4, gt=0.0)
-    #: valve: parameter file (relative to the config file's folder or the working directory)
-    valve_config: str = "configs/valve_4wrpeh6.toml"
+    #: valve: parameter file (relative to the config file's folder or the working directory; a bare
+    #: name found in neither is a shipped config's, :mod:`mptsc.shipped_configs`): default the shipped valve
+    valve_config: str = "valve_4wrpeh6.toml"
 
 
 class ModelConfig(StrictModel):
