@@ -1,14 +1,14 @@
 """``mptsc bench serve|status|tune``: the emulated test bench, benches on a bus, HIL campaigns.
 
 * ``serve`` - a CAN node that behaves like a real bench: the MPTSC at 10 kHz on the simulated
-  valve, safety limits, watchdog, upload (``configs/bench_emulator.toml``).
+  valve, safety limits, watchdog, upload (default: the shipped ``bench_emulator`` config).
 * ``status`` - lists the benches heard on a bus: state, last error, boot counter, session
   owner, heartbeat period, configuration and DBC hashes.
 * ``conformance`` - runs the rules of PROTOCOL.md against whatever bench answers on a bus
   (one line per rule, non-zero exit on a failure; leaves the bench released and IDLE).
 * ``dbc`` - writes the bench DBC with a bench's base id applied (absolute frame ids), for
   decoding a bus log in CANalyzer, CANape, asammdf or ``cantools decode``.
-* ``tune`` - a HIL tuning campaign (``configs/hil_vcan.toml``): the NSGA-II tuner, store and
+* ``tune`` - a HIL tuning campaign (e.g. the shipped ``hil_vcan``): the NSGA-II tuner, store and
   resume of ``mptsc tune`` with the candidates run on the campaign's benches.
 
 Bus options follow python-can's command-line tools (``can.cli.add_bus_arguments``:
@@ -22,9 +22,9 @@ acceptance filters for the bench windows it serves (``status``: every window).
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
-DEFAULT_EMULATOR_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "bench_emulator.toml"
+#: the emulator's default config: a shipped config's name (:func:`mptsc.shipped_configs.resolve_config`)
+DEFAULT_EMULATOR_CONFIG = "bench_emulator"
 
 
 def _base_id(text: str) -> int:
@@ -58,8 +58,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
     s = sub.add_parser("serve", help="run the emulated bench on a CAN bus")
     _add_bus_args(s)
-    s.add_argument("--config", default=str(DEFAULT_EMULATOR_CONFIG), metavar="FILE",
-                   help="emulator config (default configs/bench_emulator.toml)")
+    s.add_argument("--config", default=DEFAULT_EMULATOR_CONFIG, metavar="FILE",
+                   help=f"emulator config: a file or a shipped config name (default {DEFAULT_EMULATOR_CONFIG})")
     s.add_argument("--base-id", type=_base_id, help="CAN id of offset 0, multiple of 0x20 (default from the config)")
     s.add_argument("--realtime", action="store_true", default=None, help="pace the loop to wall-clock time")
     s.add_argument("--boot-counter", type=int, help="boot counter to report (default from the config)")
@@ -90,7 +90,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                        description="HIL tuning campaign. Bus options given here win over every bench's "
                                    "[[hil.benches]] keys; keys left out come from the environment "
                                    "(CAN_INTERFACE ...) or python-can's config file (~/.canrc).")
-    t.add_argument("config", metavar="CAMPAIGN", help="campaign config, e.g. configs/hil_vcan.toml")
+    t.add_argument("config", metavar="CAMPAIGN", help="campaign config: a file or a shipped config name, e.g. hil_vcan")
     t.add_argument("--out", help="run directory (default runs/NAME)")
     t.add_argument("--resume", action="store_true", help="continue an interrupted campaign")
     t.add_argument("--force", action="store_true", help="overwrite an existing run directory")
@@ -101,7 +101,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 def run_serve(args: argparse.Namespace) -> int:
     from hil.bench.serve import next_boot_counter, open_endpoint, serve
+    from mptsc.shipped_configs import resolve_config
 
+    args.config = str(resolve_config(args.config, what="--config"))
     boot = args.boot_counter
     if args.boot_file:
         boot = next_boot_counter(args.boot_file)
@@ -153,6 +155,8 @@ def run_dbc(args: argparse.Namespace) -> int:
 
 def run_tune(args: argparse.Namespace) -> int:
     from hil.host.campaign import run_campaign_cli
+    from mptsc.shipped_configs import resolve_config
 
+    args.config = str(resolve_config(args.config))
     args.bus_overrides = _bus_overrides(args)
     return run_campaign_cli(args)

@@ -16,7 +16,7 @@ from pathlib import Path
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("diagnose", help="prediction, observer and static-map errors of a controller",
                               description=__doc__)
-    p.add_argument("config", help="tuning config (an MPTSC config with the observer)")
+    p.add_argument("config", help="tuning config, a file or a shipped config name (an MPTSC config with the observer)")
     p.add_argument("--params", metavar="FILE",
                    help="TOML with a [params] table (e.g. from mptsc front pick; default: centre of the bounds)")
     p.add_argument("--out", default="diagnose", metavar="DIR", help="directory of the PNGs (default: diagnose)")
@@ -31,11 +31,12 @@ def run(args: argparse.Namespace) -> int:
 
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
+    from mptsc.shipped_configs import resolve_config
     from tuning.front.diagnose import diagnose, summary_lines
     from tuning.search.config import load_config
     from tuning.search.problem import TuningProblem, load_seed_params
 
-    cfg = load_config(args.config)
+    cfg = load_config(resolve_config(args.config))
     problem = TuningProblem(cfg)
     x = load_seed_params(args.params, problem)[0] if args.params else 0.5 * (problem.xl + problem.xu)
     params = problem.decode(x)[0]

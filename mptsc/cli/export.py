@@ -20,7 +20,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
                              "json: the same tables as JSON; bench-c: bench_config.h for hil/firmware from "
                              "a bench or campaign config (default c-header)")
     parser.add_argument("--config", metavar="CONFIG",
-                        help="tuning config (default: the config.toml of the run named in PARAMS)")
+                        help="tuning config, a file or a shipped config name (default: the config.toml of the run "
+                             "named in PARAMS)")
     parser.add_argument("--out", metavar="FILE",
                         help="output file (default: PARAMS with .h or .json); bench-c: output folder")
     parser.add_argument("--prefix", default="mptsc", help="C identifier prefix (default mptsc)")
@@ -36,6 +37,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.params:
         raise ValueError(f"PARAMS: --format {args.format} needs a parameter file")
     from mptsc.export import c_header, json_export, operation_counts
+    from mptsc.shipped_configs import resolve_config
     from tuning.front.export_check import check_export
     from tuning.params_file import read_params_file
     from tuning.search.config import load_config
@@ -44,7 +46,7 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--prefix: not a C identifier: {args.prefix!r}")
     params, provenance = read_params_file(args.params)
     if args.config:
-        config_path = Path(args.config)
+        config_path = resolve_config(args.config, what="--config")
     elif provenance.get("run"):
         config_path = Path(str(provenance["run"])) / "config.toml"
     else:
@@ -84,11 +86,12 @@ def run(args: argparse.Namespace) -> int:
 
 def run_bench_c(args: argparse.Namespace) -> int:
     from hil.bench.firmware_config import write_bench_c_config
+    from mptsc.shipped_configs import resolve_config
 
     if args.params:
         raise ValueError("PARAMS: --format bench-c takes no parameter file (the bench receives them over CAN)")
     if not args.config or not args.out:
         raise ValueError("--format bench-c needs --config CONFIG (bench or campaign config) and --out DIR")
-    for path in write_bench_c_config(args.config, args.out):
+    for path in write_bench_c_config(resolve_config(args.config, what="--config"), args.out):
         print(f"wrote {path}")
     return 0

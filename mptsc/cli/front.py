@@ -62,7 +62,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     verify.add_argument("--id", dest="candidate_id", required=True, metavar="ID",
                         help="evaluation id of the candidate to re-run, e.g. g3-i7")
     verify.add_argument("--repeats", type=int, default=5, help="number of re-runs (default 5)")
-    verify.add_argument("--bench", metavar="CONFIG", help="a campaign config: re-run on its benches")
+    verify.add_argument("--bench", metavar="CONFIG",
+                        help="a campaign config (file or shipped name): re-run on its benches")
     verify.add_argument("--json", action="store_true", help="one JSON document for scripts")
     verify.set_defaults(func=_verify)
 
@@ -213,8 +214,9 @@ def _verify(args: argparse.Namespace) -> int:
         from hil.host.campaign import (
             make_evaluator,  # the CLI is the one place that may import hil
         )
+        from mptsc.shipped_configs import resolve_config
 
-        evaluator = make_evaluator(args.bench)
+        evaluator = make_evaluator(resolve_config(args.bench, what="--bench"))
     else:
         evaluator = SimulationEvaluator(cfg)
     result = verify_candidate(evaluator, args.candidate_id, params, archive.F[index],

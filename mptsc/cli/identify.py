@@ -20,6 +20,9 @@ from __future__ import annotations
 
 import argparse
 
+#: the simulated valve of ``--valve``'s default: a shipped config's name (:mod:`mptsc.shipped_configs`)
+DEFAULT_VALVE = "valve_4wrpeh6"
+
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("identify", help="identify the linear valve model from a trace",
@@ -27,8 +30,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     src = p.add_mutually_exclusive_group()
     src.add_argument("--trace", help="recorded trace (.npz or .csv with t, u, x1)")
     src.add_argument("--valve", default=None,
-                     help="record a trace on the simulated valve with this config "
-                          "(default: configs/valve_4wrpeh6.toml)")
+                     help="record a trace on the simulated valve with this config, a file or a shipped "
+                          "config name (default: valve_4wrpeh6)")
     p.add_argument("--area", default="small", help="operating area label (simulated: small or large)")
     p.add_argument("--areas", default=None, metavar="A,B",
                    help="several areas: write a model set (one model each, in this order)")
@@ -48,9 +51,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     import plant_models.identification as ident
+    from mptsc.shipped_configs import resolve_config
 
     if args.areas or args.models:
         return _run_set(args)
@@ -58,7 +60,7 @@ def run(args: argparse.Namespace) -> int:
         trace = args.trace
         provenance = f"trace {args.trace}"
     else:
-        valve = args.valve or str(Path(__file__).resolve().parents[2] / "configs" / "valve_4wrpeh6.toml")
+        valve = str(resolve_config(args.valve or DEFAULT_VALVE, what="--valve"))
         trace = ident.record_identification_trace(valve, args.area, args.seed, pressure_bar=args.pressure_bar)
         provenance = f"simulated valve {valve}, area {args.area!r}, seed {args.seed}"
     model, report = ident.identify_from_trace(trace, args.area, fit_fraction=args.fit_fraction,
@@ -73,6 +75,7 @@ def run(args: argparse.Namespace) -> int:
 def _run_set(args: argparse.Namespace) -> int:
     from pathlib import Path
 
+    from mptsc.shipped_configs import resolve_config
     from plant_models.identification.model_file import load_linear_model
     from plant_models.identification.model_set import (
         ModelSet,
@@ -85,14 +88,14 @@ def _run_set(args: argparse.Namespace) -> int:
     )
 
     areas = [a for a in (args.areas or "").split(",") if a]
-    valve = args.valve or str(Path(__file__).resolve().parents[2] / "configs" / "valve_4wrpeh6.toml")
+    valve = str(resolve_config(args.valve or DEFAULT_VALVE, what="--valve"))
     static_map = None
     if args.static_map:
         static_map = (identify_static_map(args.map_trace) if args.map_trace else
                       identify_static_map(valve=valve, pressure_bar=args.pressure_bar, seed=args.seed))
     thresholds = [float(t) for t in args.thresholds.split(",") if t]
     if args.models:
-        files = args.models.split(",")
+        files = [resolve_config(f, what="--models") for f in args.models.split(",")]
         model_set = ModelSet(schedule=ScheduleConfig(thresholds_percent=thresholds),
                              models=[load_linear_model(f) for f in files], static_map=static_map)
         reports = {m.area: {"nrmse_holdout_percent": m.nrmse_percent} for m in model_set.models}

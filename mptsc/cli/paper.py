@@ -31,7 +31,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", default="runs/paper", metavar="DIR",
                         help="directory of the CSVs and PNGs (default runs/paper)")
     parser.add_argument("--replay", metavar="FILE",
-                        help="evaluate the parameters of FILE (e.g. configs/paper_params.toml) "
+                        help="evaluate the parameters of FILE, a file or a shipped name (e.g. paper_params) "
                              "instead of tuning")
     parser.add_argument("--seed", type=int, default=1, help="GA seed (default 1)")
     parser.add_argument("--write-params", metavar="FILE",
@@ -63,10 +63,13 @@ def run(args: argparse.Namespace) -> int:
     """Run the benchmark; returns the exit code."""
     import time
 
+    from mptsc.shipped_configs import resolve_config
     from tuning.paper.study import params_toml, run_paper
 
     if args.replay is not None and args.write_params is not None:
         raise CliError("--write-params: only when tuning (not with --replay)")
+    if args.replay is not None:
+        args.replay = str(resolve_config(args.replay, what="--replay"))
     n_inputs = args.inputs if args.inputs else [71, 21]
     start = time.perf_counter()
     study = run_paper(n_inputs, args.out, replay=args.replay, seed=args.seed, input_set=args.input_set)

@@ -19,7 +19,8 @@ import argparse
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("simulate", help="simulate the closed loop on a config's scenarios",
                               description=__doc__)
-    p.add_argument("config", nargs="?", help="tuning config (default: configs/valve_sim.toml)")
+    p.add_argument("config", nargs="?",
+                   help="tuning config file or shipped config name (default: valve_sim; mptsc config list)")
     p.add_argument("--params", metavar="FILE",
                    help="TOML with a [params] table of the decision variables (default: centre of the bounds)")
     p.add_argument("--out", default="sim", help="output directory (default: sim)")
@@ -36,9 +37,11 @@ def run(args: argparse.Namespace) -> int:
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     from mptsc.cli.tune import DEFAULT_CONFIG
+    from mptsc.shipped_configs import resolve_config
     from tuning.search.simulate import simulate
 
-    res = simulate(args.config or DEFAULT_CONFIG, args.params, out=args.out, which=args.set, fmt=args.format)
+    res = simulate(resolve_config(args.config or DEFAULT_CONFIG), args.params, out=args.out, which=args.set,
+                   fmt=args.format)
     print("params: " + ", ".join(f"{k} = {v:.6g}" for k, v in res.params.items()))
     header = f"{'scenario':<34} {'rise ms':>8} {'settle ms':>9} {'OS %':>7} {'sse':>8} {'LC':>8} {'chatter':>9}"
     print(header)

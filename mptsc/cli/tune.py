@@ -1,4 +1,9 @@
-"""``mptsc tune CONFIG... [--sweep KEY=V1,V2,...]``: NSGA-II tuning of the controller parameters.
+"""``mptsc tune [CONFIG...] [--sweep KEY=V1,V2,...]``: NSGA-II tuning of the controller parameters.
+
+A CONFIG is a file or the name of a shipped config (``valve_sim``; ``mptsc config list``); without
+one the default job runs, the shipped ``valve_sim`` (into ``runs/valve_sim`` under the working
+directory). ``--override KEY=VALUE`` changes one dotted key of every job (e.g. a smaller budget:
+``--override algorithm.n_gen=2``), the run name and directory stay.
 
 Every config (or every value of the swept key) runs into its own run directory through
 ``tuning.tune`` (the same run from Python), all on the same ray instance (local by default,
@@ -16,14 +21,16 @@ from typing import TYPE_CHECKING
 if TYPE_CHECKING:
     from tuning.search.config import TuneConfig
 
-DEFAULT_CONFIG = Path(__file__).resolve().parents[2] / "configs" / "valve_sim.toml"
+#: the default job: a shipped config's name (:func:`mptsc.shipped_configs.resolve_config`)
+DEFAULT_CONFIG = "valve_sim"
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("tune", help="tune controller parameters with NSGA-II (simulation)",
                               description=__doc__)
     p.add_argument("configs", nargs="*", metavar="CONFIG",
-                   help=f"tuning config(s) (default: {DEFAULT_CONFIG.relative_to(DEFAULT_CONFIG.parents[1])})")
+                   help=f"tuning config file(s) or shipped config name(s) (default: {DEFAULT_CONFIG}; "
+                        "mptsc config list)")
     p.add_argument("--out",
                    help="run directory (one config) or parent of the run directories (batch); default runs/NAME")
     p.add_argument("--resume", action="store_true",
@@ -37,6 +44,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--serial", action="store_true", help="evaluate in-process, without ray")
     p.add_argument("--seed-params", metavar="FILE", help="TOML with a [params] table put into the first population")
     p.add_argument("--sweep", metavar="KEY=V1,V2,...", help="run one job per value of a dotted config key")
+    p.add_argument("--override", metavar="KEY=VALUE", action="append", default=[],
+                   help="set a dotted config key in every job, e.g. algorithm.n_gen=2 (repeatable; the run name "
+                        "stays)")
     p.set_defaults(func=run)
 
 
@@ -44,10 +54,17 @@ def plan_jobs(args: argparse.Namespace) -> list[tuple[TuneConfig, Path]]:
     """(validated config, run directory) of every job; fails before anything is written."""
     from mptsc.config_io import parse_value
     from mptsc.errors import ConfigError
+    from mptsc.shipped_configs import resolve_config
     from tuning.search.config import load_config
     from tuning.search.run_dir import refuse_existing
 
-    paths = [Path(c) for c in args.configs] or [DEFAULT_CONFIG]
+    paths = [resolve_config(c) for c in args.configs] or [resolve_config(DEFAULT_CONFIG)]
+    fixed: dict[str, object] = {}
+    for item in args.override:
+        key, sep, value = item.partition("=")
+        if not sep or not key.strip():
+            raise ConfigError(f"--override: expected KEY=VALUE, got {item!r}")
+        fixed[key.strip()] = parse_value(value.strip())
     jobs = []
     sweep = []
     if args.sweep:
@@ -57,10 +74,12 @@ def plan_jobs(args: argparse.Namespace) -> list[tuple[TuneConfig, Path]]:
         sweep = [(key, parse_value(v.strip())) for v in values.split(",") if v.strip()]
         if not sweep:
             raise ConfigError("--sweep: no values")
+        if key in fixed:
+            raise ConfigError(f"--override: {key} is the swept key (--sweep)")
     for path in paths:
         variants = [(None, None)] if not sweep else sweep
         for key, value in variants:
-            overrides = {} if key is None else {key: value}
+            overrides = dict(fixed) if key is None else {**fixed, key: value}
             if args.workers is not None:
                 overrides["parallel.workers"] = args.workers
             if args.chunk_size is not None:
@@ -70,7 +89,7 @@ def plan_jobs(args: argparse.Namespace) -> list[tuple[TuneConfig, Path]]:
             if args.serial:
                 overrides["parallel.backend"] = "serial"
             if key is not None:
-                name = load_config(path).run.name + f"-{key.split('.')[-1]}={value}"
+                name = load_config(path, fixed).run.name + f"-{key.split('.')[-1]}={value}"
                 overrides["run.name"] = name
             cfg = load_config(path, overrides)
             jobs.append(cfg)
@@ -94,16 +113,19 @@ def plan_jobs(args: argparse.Namespace) -> list[tuple[TuneConfig, Path]]:
 def _campaign_config(args: argparse.Namespace) -> str | None:
     """The config path if this is a HIL campaign (a config with a [hil] table), else None."""
     from mptsc.config_io import read_toml
+    from mptsc.shipped_configs import resolve_config
 
-    if len(args.configs) != 1 or not Path(args.configs[0]).is_file():
+    if len(args.configs) != 1:
         return None
-    if "hil" not in read_toml(args.configs[0]):
+    path = resolve_config(args.configs[0])
+    if "hil" not in read_toml(path):
         return None
     unsupported = [flag for flag, value in (("--sweep", args.sweep), ("--seed-params", args.seed_params),
-                                            ("--ray-address", args.ray_address)) if value]
+                                            ("--ray-address", args.ray_address), ("--override", args.override))
+                   if value]
     if unsupported:
         raise ValueError(f"{unsupported[0]}: not available for a HIL campaign ({args.configs[0]})")
-    return args.configs[0]
+    return str(path)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -4,11 +4,17 @@
 # Builds a fresh venv, installs exactly the floors that pyproject.toml declares for those three
 # and for asammdf (the mf4 extra) (`>=X` read from [project].dependencies and
 # [project.optional-dependencies].mf4, installed as `==X`, wheels only) together with the project
-# and its mf4 extra, then runs the CLI smoke tests there:
+# and its mf4 extra (a regular, non-editable wheel), then runs the CLI smoke tests there, from an
+# empty folder (the wheel alone: its shipped configs are package data, nothing of the work tree):
 #   mptsc --help; mptsc bench serve --help; CAN_INTERFACE=virtual mptsc bench status (python-can's
 #   own bus configuration: can.util.load_config); mptsc bench dbc --base-id 0x120 (cantools writes it);
-#   mptsc tune tests/floors/tiny_tune.toml (tiny budget);
-#   mptsc simulate configs/valve_sim.toml --set train --format mf4 (asammdf writes it).
+#   mptsc tune tests/floors/tiny_tune.toml (a config file path; tiny budget);
+#   mptsc config list (one line per shipped config: all of configs/*.toml, valve_sim among them);
+#   mptsc tune with no config: the default job, the shipped valve_sim (its extends parent, model and
+#   valve files resolved in the installed package), on 2 generations (--override algorithm.n_gen=2,
+#   the config's population, workers and ray), writing runs/valve_sim/ under the empty folder;
+#   mptsc simulate valve_sim --set train --format mf4 (a shipped config by name; asammdf writes it);
+#   mptsc benchmark firmware: fails with the one line saying it needs a source checkout (no traceback).
 # Needs only the package registries that pip is configured for (no other network).
 #
 # Usage: tests/floors/run_floors.sh
@@ -64,9 +70,11 @@ fi
     | grep -i -E '^(python-can|cantools|pymoo|asammdf|numpy) ' | sed 's/^/floors: installed /' >&2
 
 fail=0
+EMPTY="$WORK/empty"  # the working directory of every smoke test: nothing of the work tree in it
+mkdir -p "$EMPTY"
 smoke() { # NAME CMD... : run from an empty directory (nothing of the work tree on the path)
     local name="$1"; shift
-    if (cd "$WORK" && OPENBLAS_NUM_THREADS=1 "$@" >"$WORK/$name.log" 2>&1); then
+    if (cd "$EMPTY" && OPENBLAS_NUM_THREADS=1 "$@" >"$WORK/$name.log" 2>&1); then
         log "ok    $name"
     else
         log "FAIL  $name; its output:"; sed 's/^/    /' "$WORK/$name.log" >&2; fail=1
@@ -81,7 +89,25 @@ smoke tune "$M" tune "$REPO/tests/floors/tiny_tune.toml" --serial --quiet --out 
 if [ "$fail" -eq 0 ] && [ ! -s "$WORK/run/front.csv" ]; then
     log "FAIL  tune: no front.csv in the run directory"; fail=1
 fi
-smoke simulate-mf4 "$M" simulate "$REPO/configs/valve_sim.toml" --set train --format mf4 --out "$WORK/sim"
+smoke config-list "$M" config list
+shipped=$(find "$REPO/configs" -maxdepth 1 -name '*.toml' | wc -l)
+listed=$(wc -l <"$WORK/config-list.log")
+if [ "$listed" -ne "$shipped" ] || ! grep -q '^valve_sim  *MPTSC on the simulated valve' "$WORK/config-list.log"; then
+    log "FAIL  config-list: $listed lines for $shipped shipped configs, or no valve_sim line"; fail=1
+fi
+smoke tune-default "$M" tune --quiet --override algorithm.n_gen=2
+if [ ! -s "$EMPTY/runs/valve_sim/front.csv" ] || [ ! -s "$EMPTY/runs/valve_sim/config.toml" ]; then
+    log "FAIL  tune-default: no runs/valve_sim/front.csv and config.toml under the working directory"; fail=1
+fi
+smoke simulate-mf4 "$M" simulate valve_sim --set train --format mf4 --out "$WORK/sim"
 if ! ls "$WORK"/sim/*.mf4 >/dev/null 2>&1; then log "FAIL  simulate-mf4: no .mf4 written"; fail=1; fi
+# needs the C sources of a checkout: one error line saying so, exit code 1, no traceback
+(cd "$EMPTY" && "$M" benchmark firmware >"$WORK/benchmark-firmware.log" 2>&1); rc=$?
+if [ "$rc" -eq 1 ] && [ "$(wc -l <"$WORK/benchmark-firmware.log")" -eq 1 ] \
+        && grep -q '^error: benchmark firmware needs a source checkout' "$WORK/benchmark-firmware.log"; then
+    log "ok    benchmark-firmware (refused: needs a source checkout)"
+else
+    log "FAIL  benchmark-firmware: exit $rc; its output:"; sed 's/^/    /' "$WORK/benchmark-firmware.log" >&2; fail=1
+fi
 log "done in $(( $(date +%s) - start )) s"
 exit "$fail"

@@ -35,8 +35,6 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from pathlib import Path
-
     from hil.bench.emulator import make_engine
     from hil.bench.endpoint import BenchEndpoint
     from hil.config.ident import BenchSettings, ident_config_hash
@@ -44,9 +42,11 @@ def run(args: argparse.Namespace) -> int:
     from hil.protocol.bus import open_bus
     from hil.protocol.codec import Offset
     from hil.protocol.params import BenchParams
+    from mptsc.cli.tune import DEFAULT_CONFIG
+    from mptsc.shipped_configs import resolve_config
     from tuning.search.config import load_config
 
-    default_config = Path(__file__).resolve().parents[3] / "configs" / "valve_sim.toml"
+    default_config = resolve_config(DEFAULT_CONFIG)
     if args.duration_ms <= 0 or args.duration_ms > 4900:
         raise ValueError("--duration-ms must be in (0, 4900]")
     if args.repeat < 1:

@@ -1,4 +1,8 @@
-"""The C bench (hil/firmware): MPTSC step time per sample beside the numba kernel, upload throughput on vcan."""
+"""The C bench (hil/firmware): MPTSC step time per sample beside the numba kernel, upload throughput on vcan.
+
+Builds the C sources of ``hil/firmware`` with make and gcc, so it needs a source checkout: an installed
+wheel has no C sources (the command says so and stops).
+"""
 
 from __future__ import annotations
 
@@ -14,17 +18,33 @@ if TYPE_CHECKING:
     from hil.config.emulator import EmulatorConfig
     from tuning.search.config import TuneConfig
 
+#: the C bench's sources: hil/firmware of a source checkout (not part of a wheel)
 FIRMWARE = Path(__file__).resolve().parents[3] / "hil" / "firmware"
 #: bits of a classic 11-bit frame with 8 data bytes (without stuff bits) at 1 Mbit/s
 FRAME_BITS = 111
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", default=str(FIRMWARE.parents[1] / "configs" / "bench_emulator.toml"),
-                        help="bench config the C bench is built for (default configs/bench_emulator.toml); the "
-                             "step is timed with local model 0's tables (one table set per step)")
+    parser.add_argument("--config", default="bench_emulator",
+                        help="bench config (file or shipped name) the C bench is built for (default "
+                             "bench_emulator); the step is timed with local model 0's tables (one table set per step)")
     parser.add_argument("--states", type=int, default=2000, help="random controller states timed (default 2000)")
     parser.add_argument("--channel", default="vcan0", help="SocketCAN channel of the upload figure (default vcan0)")
+
+
+def _require_sources() -> None:
+    """Stop with one line when the C sources or the build tools are missing (e.g. a wheel install)."""
+    import shutil
+
+    from mptsc.cli import CliError
+
+    if not (FIRMWARE / "Makefile").is_file():
+        raise CliError(f"benchmark firmware needs a source checkout: it builds the C bench with make and gcc, "
+                       f"and its sources ({FIRMWARE}) are not part of an installed wheel (git clone the project, "
+                       "then pip install -e .)")
+    missing = [tool for tool in ("make", (os.environ.get("CC") or "gcc").split()[0]) if shutil.which(tool) is None]
+    if missing:
+        raise CliError(f"benchmark firmware: {' and '.join(missing)} not found (needed to build hil/firmware)")
 
 
 def _build(build: str, step: str, target: str, config: str) -> Path:
@@ -43,9 +63,12 @@ def run(args: argparse.Namespace) -> int:
     from hil.bench.firmware_config import load_bench_config
     from hil.protocol.params import BenchParams
     from mptsc.kernel import make_workspace, select_index
+    from mptsc.shipped_configs import resolve_config
     from tuning.sim.closed_loop import candidate_tables
     from tuning.sim.sim_model import SimModel
 
+    _require_sources()
+    args.config = str(resolve_config(args.config, what="--config").resolve())  # make runs in hil/firmware
     ecfg, tcfg = load_bench_config(args.config)  # a plain tuning config too (default [bench])
     setup = SimModel(tcfg, sensor_noise=False, run_seed=tcfg.algorithm.seed).setup
     p = BenchParams(3.0, 1e-5, 20.0, 0.8, 0.002, 0).as_float32()

@@ -1,6 +1,6 @@
 """closed-loop evaluations/s: compiled loop vs a typical Python (solve_ivp) and a NumPy loop.
 
-One evaluation = one candidate over the default scenarios of configs/valve_sim.toml (4 steps of
+One evaluation = one candidate over the default scenarios of the shipped valve_sim (4 steps of
 0.2 s at 10 kHz: observer + MPTSC in input-rate form + valve). Measured in the same run:
 
 * compiled: ``tuning.sim.closed_loop`` (one compiled call, all scenarios), on one core: the
@@ -17,7 +17,7 @@ One evaluation = one candidate over the default scenarios of configs/valve_sim.t
 The Python versions omit the sensor noise/ADC and the computation delay (not part of the ODE).
 
 Beside it, in the same run: the compiled loop of ``--compare`` (default
-configs/valve_sim_paper.toml, the paper-faithful controller), timed interleaved with the
+the shipped valve_sim_paper, the paper-faithful controller), timed interleaved with the
 default's, and the speed ratio default / compared (issue 12's target: >= 0.85).
 """
 
@@ -47,12 +47,14 @@ class _Variant(Protocol):
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--config", default=None, help="tuning config (default: configs/valve_sim.toml)")
+    parser.add_argument("--config", default=None,
+                        help="tuning config file or shipped config name (default: valve_sim)")
     parser.add_argument("--repeat", type=int, default=5, help="compiled evaluations to time")
     parser.add_argument("--time-box", type=float, default=3.0,
                         help="at most this many seconds per Python variant (and at most one scenario)")
     parser.add_argument("--compare", default=None, metavar="CONFIG",
-                        help="second MPTSC config timed in the same run (default: configs/valve_sim_paper.toml)")
+                        help="second MPTSC config (file or shipped name) timed in the same run "
+                             "(default: valve_sim_paper)")
 
 
 def _compiled_timers(cfg: TuneConfig) -> tuple[Callable[[int], float], Callable[[int], float], int, LoopSetup]:
@@ -88,23 +90,22 @@ def run(args: argparse.Namespace) -> int:
 
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
-    from pathlib import Path
-
     import numpy as np
     from scipy.integrate import solve_ivp
 
     from mptsc.cli.tune import DEFAULT_CONFIG
     from mptsc.controller import TrajectorySetController
+    from mptsc.shipped_configs import resolve_config
     from plant_models.valve_params import N_ODE, P_SUBSTEPS
     from plant_models.valve_reference import valve_rhs_numpy
     from tuning.search.config import load_config
     from tuning.search.evaluator import Candidate, SimulationEvaluator
     from tuning.search.problem import TuningProblem
 
-    cfg = load_config(args.config or DEFAULT_CONFIG)
+    cfg = load_config(resolve_config(args.config or DEFAULT_CONFIG, what="--config"))
     if cfg.plant.kind != "valve" or cfg.controller.kind != "mptsc":
         raise ValueError("config: benchmark sim needs plant.kind = 'valve' and controller.kind = 'mptsc'")
-    compare_path = Path(args.compare) if args.compare else DEFAULT_CONFIG.with_name("valve_sim_paper.toml")
+    compare_path = resolve_config(args.compare or "valve_sim_paper", what="--compare")
     other = load_config(compare_path)
     if other.plant.kind != "valve" or other.controller.kind != "mptsc":
         raise ValueError("--compare: benchmark sim needs plant.kind = 'valve' and controller.kind = 'mptsc'")

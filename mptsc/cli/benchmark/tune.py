@@ -1,6 +1,6 @@
 """evals/s of a fixed tuning job with 1 and 2 workers, per-generation overhead, HV vs random search.
 
-Runs the same job (default: configs/valve_sim.toml, smaller budget with --quick) three times in
+Runs the same job (default: the shipped valve_sim, smaller budget with --pop-size, --n-gen) three times in
 one process on one local ray instance: with 1 worker, with 2 workers (speed-up; target >= 1.7x),
 and reports the time per generation spent outside evaluation (target < 10 %); then random search
 with the same evaluation budget and the hypervolume of both fronts against the run's reference point.
@@ -22,7 +22,8 @@ if TYPE_CHECKING:
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     from mptsc.cli.tune import DEFAULT_CONFIG
 
-    parser.add_argument("config", nargs="?", default=str(DEFAULT_CONFIG), help="tuning config")
+    parser.add_argument("config", nargs="?", default=DEFAULT_CONFIG,
+                        help=f"tuning config file or shipped config name (default {DEFAULT_CONFIG})")
     parser.add_argument("--pop-size", type=int, default=None, help="override algorithm.pop_size")
     parser.add_argument("--n-gen", type=int, default=None, help="override algorithm.n_gen")
     parser.add_argument("--chunk-size", type=int, default=None, help="override parallel.chunk_size")
@@ -40,6 +41,7 @@ def run(args: argparse.Namespace) -> int:
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
 
+    from mptsc.shipped_configs import resolve_config
     from tuning.search.config import config_sha256, load_config
     from tuning.search.parallel import RayEvaluator, start_ray, stop_ray
     from tuning.search.random_search import random_search
@@ -52,6 +54,7 @@ def run(args: argparse.Namespace) -> int:
         overrides["algorithm.n_gen"] = args.n_gen
     if args.chunk_size:
         overrides["parallel.chunk_size"] = args.chunk_size
+    args.config = str(resolve_config(args.config))
     cfg = load_config(args.config, overrides)
     key = config_sha256(cfg)
     results: dict[int, dict[str, Any]] = {}
