@@ -1,6 +1,6 @@
 """The C bench under fire on vcan (vcan suite; inside tests/uml/run_in_uml.sh in CI):
 foreign frames at several kHz during a take and experiments, and a host process killed
-(SIGKILL) mid-experiment. Both leave ``mptsc-bench-c`` alive, heartbeating and - after the
+(SIGKILL) or stopped (SIGSTOP) mid-experiment. Both leave ``mptsc-bench-c`` alive, heartbeating and - after the
 kill - in the safe state (IDLE, WATCHDOG) within the lease.
 
 Timing: waits are on states seen on the bus (with generous deadlines), never fixed sleeps;
@@ -199,11 +199,12 @@ def _long_bench_config(tmp_path: Path) -> Path:
     return cfg
 
 
-def test_host_killed_mid_experiment(vcan_channel, tmp_path) -> None:
-    """A host process takes the C bench, starts a 4 s realtime experiment and is SIGKILLed: the
-    bench aborts to the safe state within the lease (+ margin) after the host's last frame -
-    RESULT(WATCHDOG_ABORT) to the dead session, then heartbeats IDLE, no owner, last_error
-    WATCHDOG - and serves the next host."""
+@pytest.mark.parametrize("sig", [signal.SIGKILL, signal.SIGSTOP], ids=["killed", "stopped"])
+def test_host_killed_mid_experiment(vcan_channel, tmp_path, sig: signal.Signals) -> None:
+    """A host process takes the C bench, starts a 4 s realtime experiment and is SIGKILLed - or
+    SIGSTOPped, which stops its keep-alive thread with it: the bench aborts to the safe state
+    within the lease (+ margin) after the host's last frame - RESULT(WATCHDOG_ABORT) to the dead
+    session, then heartbeats IDLE, no owner, last_error WATCHDOG - and serves the next host."""
     cfg = _long_bench_config(tmp_path)
     ecfg, tcfg = load_emulator_config(cfg)
     chash = ident_config_hash(tcfg, ecfg.settings)
@@ -234,8 +235,9 @@ def test_host_killed_mid_experiment(vcan_channel, tmp_path) -> None:
                 continue
             if line.startswith("RUNNING"):
                 sid = int(line.split()[1])
-        os.kill(host.pid, signal.SIGKILL)  # mid-experiment: the 4 s run has just begun
-        assert host.wait(timeout=10 * SLACK) == -signal.SIGKILL
+        os.kill(host.pid, sig)  # mid-experiment: the 4 s run has just begun
+        if sig is signal.SIGKILL:
+            assert host.wait(timeout=10 * SLACK) == -signal.SIGKILL
         t_res, res = listener.wait_for(lambda f: f.offset is Offset.RESULT and f["session_id"] == sid,
                                        4.0 + 10.0 * SLACK, "RESULT for the killed host")
         assert res["outcome"] == Outcome.WATCHDOG_ABORT, dict(res.signals)
@@ -246,7 +248,7 @@ def test_host_killed_mid_experiment(vcan_channel, tmp_path) -> None:
         host_frames = [t for t, f in listener.frames if f.offset < Offset.BENCH_HEARTBEAT
                        and f.signals.get("session_id") == sid]
         t_last = max(t for t in host_frames if t < t_res)
-        print(f"\nwatchdog RESULT {(t_res - t_last) * 1000:.0f} ms after the killed host's last frame "
+        print(f"\nwatchdog RESULT {(t_res - t_last) * 1000:.0f} ms after the {sig.name} host's last frame "
               f"(lease {lease_s * 1000:.0f} ms)")
         # the watchdog fired one lease after the host's last frame - not before, and not later
         # than the margin
