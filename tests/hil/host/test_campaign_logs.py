@@ -145,6 +145,7 @@ def test_mf4_measurements_equal_the_npz(virtual_run: Path) -> None:
 
 @pytest.mark.vcan
 @pytest.mark.slow
+@pytest.mark.ray
 def test_vcan_campaign_logs_and_measurements(vcan_channel, tmp_path: Path) -> None:
     from tests.hil.host.test_campaign_vcan import RETRY, Emulators, _tune
 

@@ -23,7 +23,7 @@ import pytest
 from hil.host.journal import Journal
 from tests.hil.hil_helpers import REPO, write_campaign
 
-pytestmark = [pytest.mark.vcan, pytest.mark.slow]
+pytestmark = [pytest.mark.vcan, pytest.mark.slow, pytest.mark.ray]
 
 IN_UML = os.environ.get("MPTSC_IN_UML") == "1"
 SLACK = 3.0 if IN_UML else 1.0
