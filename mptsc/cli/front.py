@@ -16,7 +16,8 @@ if TYPE_CHECKING:
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("front", help="inspect results: show, pick, plot, compare, unseen, verify, report")
+    parser = subparsers.add_parser(
+        "front", help="inspect results: show, pick, plot, compare, unseen, verify, report, export")
     sub = parser.add_subparsers(dest="front_command", metavar="ACTION", required=True)
 
     show = sub.add_parser("show", help="the front as a table, with knee and hypervolume")

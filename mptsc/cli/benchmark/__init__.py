@@ -14,7 +14,7 @@ __all__ = ["add_subparser"]
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
-    parser = subparsers.add_parser("benchmark", help="measure speed (controller, sim, tune, can)")
+    parser = subparsers.add_parser("benchmark", help="measure speed (controller, sim, tune, can, firmware)")
     targets = parser.add_subparsers(dest="target", metavar="TARGET", required=True)
     for info in sorted(pkgutil.iter_modules(__path__), key=lambda i: i.name):
         if info.name.startswith("_"):
