@@ -26,4 +26,5 @@ paper:  ## the paper's linear benchmark
 	mptsc paper
 
 clean-numba:  ## delete numba's cache (after a kernel edit: the cache does not see inlined callees change)
-	find . -path ./.git -prune -o \( -name '*.nbi' -o -name '*.nbc' \) -print -delete
+	find . -path ./.git -prune -o \( -name '*.nbi' -o -name '*.nbc' \) -print0 | xargs -0 rm -f
+	rm -rf /tmp/mptsc-numba-cache

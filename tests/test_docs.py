@@ -431,7 +431,7 @@ def test_checkers_find_what_they_should(tmp_path: Path) -> None:
     assert _name_problem("tuning.tune") is None  # a package publishes its sub-modules' names
     assert _name_problem("hil.firmware.mptsc.c") is None
     assert _name_problem("hil.benches") is None  # [[hil.benches]] of a campaign config
-    assert _name_problem("tuning.sim.closed_loop.STATUS_", prefix=True) is None
+    assert _name_problem("tuning.sim.loop_state.STATUS_", prefix=True) is None
     assert _name_problem("tuning.sim.closed_loop.NO_SUCH_", prefix=True) is not None
     assert commands("pip install -e . && mptsc tune configs/valve_sim.toml  # the main job") == [
         ["mptsc", "tune", "configs/valve_sim.toml"]]

@@ -3,8 +3,8 @@
 :class:`ValveBenchEngine` (a :class:`hil.bench.engine.BenchEngine`) is what
 :class:`hil.bench.endpoint.BenchEndpoint` drives by default: ``begin`` prepares an experiment
 (controller tables of the received float32 parameters, valve at the scenario's start),
-``advance`` runs the next slice of samples through :func:`hil.bench.sliced_loop.run_slice`
-(the arithmetic of tuning's compiled loop), ``abort`` commands the safe state (coil current
+``advance`` runs the next slice of samples through tuning's one compiled MPTSC loop
+(:func:`tuning.sim.mptsc_loop.run_mptsc`, one lane), ``abort`` commands the safe state (coil current
 set point 0; the spring drives the spool to the fail-safe end stop) and simulates
 ``safe_settle_ms`` more. The record holds x_ref, true x1, u [%] and coil current [A] per
 10 kHz sample up to the end (or the sample that hit a limit). :func:`make_engine` builds it, or
@@ -17,12 +17,11 @@ import numpy as np
 
 from hil.bench.engine import BenchEngine
 from hil.bench.linear_engine import LinearModelEngine
-from hil.bench.sliced_loop import run_safe, run_slice
 from hil.config.ident import BenchSettings
-from plant_models.valve import valve_position, valve_set_safe
+from plant_models.valve import valve_set_safe
 from tuning.search.config import TuneConfig
-from tuning.sim.closed_loop import initial_xhat
 from tuning.sim.config import Scenario
+from tuning.sim.plant_steps import PLANT_VALVE, plant_hold
 from tuning.sim.sim_model import Prepared, SimModel
 
 #: the emulated plants of :func:`make_engine` (``[bench] plant`` of the emulator config)
@@ -46,25 +45,8 @@ class ValveBenchEngine(BenchEngine):
         super().__init__(model, settings, safe_settle_s=safe_settle_s)
 
     def _start(self, prep: Prepared, scenario: Scenario, seed: int) -> None:
-        s = self.model.setup
-        u_ctrl = prep.u0 - prep.ff_start  # the controller's input (the valve gets u + ff)
-        self._xhat = initial_xhat(s.obs_Phi.shape[0], s.eq1, bool(s.input_rate), prep.start,
-                                  float(s.x_op), u_ctrl, float(s.u_op))
-        self._carry = np.array([u_ctrl, valve_position(prep.state), 0.0], dtype=np.float64)  # u, y, v_prev
-
-    def _slice(self, k0: int, k1: int) -> int:
-        prep = self._experiment()
-        s = self.model.setup
-        o = self._out
-        return run_slice(
-            prep.plant_params, prep.state, prep.tables, prep.work,
-            s.obs_Phi, s.obs_Gamma, s.obs_L, bool(s.observer_on), bool(s.input_rate), s.eq1_set, s.thresholds,
-            float(s.u_min), float(s.u_max), float(s.dt), prep.start, prep.target, prep.n_pre,
-            k0, k1, float(s.x_op), float(s.u_op), s.pattern, bool(s.shift_bounds),
-            prep.ff_start, prep.ff_target, self._xhat, self._carry,
-            o["x_ref"], o["x1"], o["u"], o["i_coil"],
-            float(self.settings.position_limit_percent), float(self.settings.current_limit_A), self._info,
-        )
+        self._start_loop(prep, (PLANT_VALVE, prep.plant_params, np.zeros((1, 0))), prep.state, prep.u0,
+                         measured=False)
 
     def _settle_safe(self, n: int) -> dict[str, np.ndarray]:
         prep = self._experiment()
@@ -72,7 +54,7 @@ class ValveBenchEngine(BenchEngine):
         x = np.zeros(n)
         a = np.zeros(n)
         if n:
-            run_safe(prep.plant_params, prep.state, n, x, a)
+            plant_hold(PLANT_VALVE, prep.plant_params, prep.state, 0.0, x, a)
         return {"x1": x, "i_coil": a}
 
     def _plant_state(self) -> np.ndarray:

@@ -15,18 +15,27 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba.typed import List
 
-from hil.bench.sliced_loop import (
-    SLICE_CURRENT_LIMIT,
-    SLICE_DIVERGED,
-    SLICE_POSITION_LIMIT,
-)
 from hil.config.ident import BenchSettings
 from hil.errors import EngineError
 from hil.protocol.codec import Limit, Outcome
 from hil.protocol.params import BenchParams
 from hil.protocol.record import MAX_SAMPLES
+from tuning.sim.closed_loop import loop_constants
 from tuning.sim.config import Scenario
+from tuning.sim.loop_state import (
+    STATUS_CURRENT_LIMIT,
+    STATUS_DIVERGED,
+    STATUS_OK,
+    STATUS_POSITION_LIMIT,
+    LoopRecord,
+    LoopState,
+    RunSlot,
+    new_record,
+    start_state,
+)
+from tuning.sim.mptsc_loop import run_mptsc
 from tuning.sim.sim_model import Prepared, SimModel
 
 CHANNELS = ("x_ref", "x1", "u", "i_coil")
@@ -52,10 +61,11 @@ class SliceResult:
 class BenchEngine:
     """Experiment engine of the emulated bench; subclasses bring the plant.
 
-    Subclasses implement ``_start(prep, scenario, seed)`` (plant and loop state at the scenario's
-    start; *seed* of this experiment's noise stream),
-    ``_slice(k0, k1)`` (loop samples k0..k1-1, a ``hil.bench.sliced_loop.SLICE_*`` code) and
-    ``_settle_safe(n)`` (n samples in the safe state: ``{"x1", "i_coil"}`` (n,) each).
+    Subclasses implement ``_start(prep, scenario, seed)`` (the plant at the scenario's start,
+    then :meth:`_start_loop`; *seed* of this experiment's noise stream) and ``_settle_safe(n)``
+    (n samples in the safe state: ``{"x1", "i_coil"}`` (n,) each). The slices run tuning's one
+    compiled MPTSC loop (:func:`tuning.sim.mptsc_loop.run_mptsc`) with one lane, so a run cut
+    into slices has the bits of the one-call simulation.
 
     Args:
         model: the tuning-side simulation pieces (with the bench's noise setting).
@@ -87,8 +97,35 @@ class BenchEngine:
     def _start(self, prep: Prepared, scenario: Scenario, seed: int) -> None:
         raise NotImplementedError
 
+    def _start_loop(self, prep: Prepared, plant: tuple[int, np.ndarray, np.ndarray], x0: np.ndarray,
+                    u0: float, measured: bool) -> None:
+        """Set the loop up for *prep*: *plant* = (kind, parameter vector, pre-drawn noise (1,
+        K)) of :mod:`tuning.sim.plant_steps`, start state x0 (n,) (stepped in place), start
+        input u0 [%]; the record's x1 is the *measured* position, or the true one."""
+        s = self.model.setup
+        self._plant = plant
+        self._const = loop_constants(s, float(self.settings.position_limit_percent),
+                                     float(self.settings.current_limit_A))
+        self._run = RunSlot(0, 0, float(prep.start), float(prep.target), float(prep.ff_start), float(prep.ff_target),
+                            int(prep.n_pre), int(prep.n_steps))
+        self._lanes = List([prep.tables])
+        self._state: LoopState = start_state(plant[0], plant[1], x0[None, :], self._const, self._run,
+                                             np.array([float(u0)]))
+        rec: LoopRecord = new_record(1, 1, prep.n_steps, s.obs_Phi.shape[0], s.eq1.shape[0])
+        self._rec = rec
+        self._out = {"x_ref": np.full(prep.n_steps, float(prep.target)), "x1": (rec.y if measured else rec.x)[0, 0],
+                     "u": rec.u[0, 0], "i_coil": rec.aux[0, 0]}
+
     def _slice(self, k0: int, k1: int) -> int:
-        raise NotImplementedError
+        """Loop samples k0 .. k1 − 1: ``STATUS_OK`` (running, or done at the end) or the
+        ``tuning.sim.loop_state.STATUS_*`` that stopped it."""
+        prep = self._experiment()
+        kind, params, noise = self._plant
+        run_mptsc(kind, params, noise, self._const, self._lanes, prep.work, self._state, self._run, self._rec, k0, k1)
+        k_next = int(self._state.k[0])
+        self._info[0] = k_next
+        self._info[1] = max(k_next - prep.n_pre, 0)
+        return STATUS_OK if self._state.alive[0] else int(self._rec.status[0, 0])
 
     def _settle_safe(self, n: int) -> dict[str, np.ndarray]:
         raise NotImplementedError
@@ -148,7 +185,6 @@ class BenchEngine:
             prep = self.model.prepare(params.as_params(), sc, seed=seed)
         except (ValueError, ArithmeticError, np.linalg.LinAlgError) as exc:
             raise EngineError(str(exc)) from exc
-        self._out = {name: np.zeros(prep.n_steps) for name in CHANNELS}
         self._info = np.zeros(2, dtype=np.int64)
         self._k = 0
         self.n_recorded = 0
@@ -173,13 +209,13 @@ class BenchEngine:
         sim_s = (int(self._info[0]) - self._k) * self.dt
         self._k = int(self._info[0])
         self.n_recorded = int(self._info[1])
-        if code == SLICE_POSITION_LIMIT:
+        if code == STATUS_POSITION_LIMIT:
             self._to_safe()
             return SliceResult(True, Outcome.LIMIT_ABORT, Limit.POSITION, sim_s)
-        if code == SLICE_CURRENT_LIMIT:
+        if code == STATUS_CURRENT_LIMIT:
             self._to_safe()
             return SliceResult(True, Outcome.LIMIT_ABORT, Limit.CURRENT, sim_s)
-        if code == SLICE_DIVERGED:
+        if code == STATUS_DIVERGED:
             # the last sample may hold non-finite values: drop it, abort as a position limit
             self.n_recorded = max(self.n_recorded - 1, 0)
             self._to_safe()

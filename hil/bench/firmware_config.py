@@ -38,6 +38,7 @@ from hil.config.ident import ident_config_hash
 from hil.protocol.codec import dbc_hash
 from mptsc.config_io import read_toml
 from mptsc.input_rate import input_rate_form
+from mptsc.loop import LOOP_OPTIONS
 from plant_models.valve_params import P_NOISE_PCT
 from tuning.search.config import TuneConfig, load_config
 from tuning.sim.sim_model import SimModel
@@ -48,16 +49,6 @@ EXPM_MAX = 12
 MAX_MODELS = 8
 #: the decision variables a bench receives over CAN (PARAM_*)
 BENCH_DECISIONS = frozenset({"q11", "q22", "zeta", "lambda", "t_p"})
-#: options of each config section that the C bench implements
-SUPPORTED_FIELDS: dict[str, frozenset[str]] = {
-    "controller": frozenset({"kind", "input_rate", "n_u", "n_points", "u_min", "u_max", "v_min", "v_max",
-                             "r", "q_diag", "prediction", "input_set", "n_fine", "fine_step", "fine_grid",
-                             "fine_ratio", "ramp_points", "bound_applied_input"}),
-    # the observer gain is computed by the host (Luenberger or Kalman): any of its options
-    "observer": frozenset({"enabled", "speed", "disturbance", "kind", "disturbance_speed", "measurement_std",
-                           "input_noise_std", "disturbance_noise_std"}),
-    "model": frozenset({"source"}),
-}
 #: top-level sections that do not change what the bench runs (host side only) or are covered above
 KNOWN_SECTIONS = frozenset({"run", "plant", "model", "controller", "observer", "decision", "scenarios",
                             "metrics", "constraints", "objectives", "algorithm", "parallel", "robustness"})
@@ -81,7 +72,7 @@ def unsupported_options(tcfg: TuneConfig) -> list[str]:
         why.append(f"controller.kind = {tcfg.controller.kind!r} (the C bench runs the MPTSC)")
     if not tcfg.observer.enabled:
         why.append("observer.enabled = false (a bench measures x1 only; the C bench needs the observer)")
-    for section, known in SUPPORTED_FIELDS.items():
+    for section, known in LOOP_OPTIONS.items():  # the options the shipped loop carries
         model = getattr(tcfg, section)
         for name in type(model).model_fields:
             if name not in known and _non_default(model, name):

@@ -46,16 +46,10 @@ from plant_models.valve import valve_initial_state
 from plant_models.valve_params import S_UDEL, S_V, S_X, valve_param_vector
 from tuning.search.config import TuneConfig
 from tuning.search.evaluator import Candidate, SimulationEvaluator
-from tuning.sim.closed_loop import (
-    PLANT_VALVE,
-    candidate_tables,
-    controller_inputs,
-    plant_step,
-    scheduled_models,
-    simulate,
-)
+from tuning.sim.closed_loop import candidate_tables, simulate
 from tuning.sim.config import Scenario
 from tuning.sim.estimator import observer_model
+from tuning.sim.plant_steps import PLANT_VALVE, plant_step
 from tuning.sim.plants import ValvePlant
 from tuning.sim.scenarios import Perturbation, scenario_arrays
 
@@ -202,7 +196,10 @@ def diagnose(cfg: TuneConfig, params: dict[str, float], scenarios: list[Scenario
     candidate = Candidate("simulate", dict(params))  # the noise of `mptsc simulate`'s traces
     arrays = scenario_arrays(ev.plant, scenarios, [candidate.id], ev.run_seed, ev.u_ss_gain, pert)
     batch = simulate(setup, [candidate.params], arrays.plant_params, arrays.states.copy(), arrays.seeds,
-                     arrays.starts, arrays.targets, arrays.durations, 0.0, arrays.u0)
+                     arrays.starts, arrays.targets, arrays.durations, 0.0, arrays.u0, controller_record=True)
+    seen = batch.record
+    if seen is None:  # pragma: no cover - asked for above
+        raise RuntimeError("the simulation did not record what the controller saw")
     tables = [candidate_tables(setup, params, m) for m in range(setup.n_models)]
     phi = np.stack([t.phi for t in tables])  # (M, n_p, pc, pc)
     gamma = np.stack([t.gamma for t in tables])  # (M, n_p, pc)
@@ -225,12 +222,12 @@ def diagnose(cfg: TuneConfig, params: dict[str, float], scenarios: list[Scenario
         replay_error = float(np.max(np.abs(positions[finite] - x_true[finite]), initial=0.0))
         true_states = _true_model_states(setup.plant_kind, states, p, setup.x_op, setup.dt)
         model_error = _model_errors(Phi_o, Gamma_o, xhat, u, setup.u_op, x_true, setup.x_op, offsets)
-        z, x_f, rows = controller_inputs(setup, xhat, u, float(arrays.u0[s]), float(sc.target), 0)
+        rows = np.arange(n)  # what the loop saw at every sample
+        z, models = seen.z[0, s, :n], seen.model[0, s, :n]
         if setup.input_rate:
             v = (u - np.concatenate([[arrays.u0[s]], u[:-1]])) / setup.dt
         else:
             v = u.copy()
-        models = scheduled_models(setup, xhat[rows, 0], float(sc.target))
         pred = np.einsum("nlik,nk->nli", phi[models], z) + v[rows, None, None] * gamma[models]
         trajectory_error = np.full((n, offsets.size), np.nan)
         for l_index, k in enumerate(offsets):

@@ -15,6 +15,7 @@ as a mismatch.
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass
 
 import numpy as np
@@ -29,41 +30,27 @@ from mptsc.export import (
     float32_schedule,
 )
 from mptsc.kernel import make_workspace, select_index
+from mptsc.loop import LOOP_OPTIONS
 from tuning.search.config import TuneConfig
 from tuning.search.evaluator import Candidate, SimulationEvaluator
-from tuning.sim.closed_loop import (
-    LoopSetup,
-    candidate_tables,
-    controller_inputs,
-    scheduled_models,
-)
+from tuning.sim.closed_loop import LoopSetup, candidate_tables
 from tuning.sim.config import ControllerConfig, ModelConfig, ObserverConfig
 
-__all__ = ["EXPORTED_FIELDS", "ExportCheck", "check_export", "export_support", "loop_constants",
+__all__ = ["ExportCheck", "check_export", "export_support", "loop_constants",
            "runtime_options"]
-
-#: the config fields whose every value the export carries (a field not listed must keep its
-#: schema default, else :func:`export_support` refuses the config naming it)
-EXPORTED_FIELDS = {
-    "controller": {"kind", "input_rate", "n_u", "n_points", "u_min", "u_max", "v_min", "v_max", "r",
-                   "q_diag", "prediction", "input_set", "n_fine", "fine_step", "fine_grid", "fine_ratio",
-                   "ramp_points", "bound_applied_input"},
-    "observer": {"enabled", "speed", "disturbance", "kind", "disturbance_speed", "measurement_std",
-                 "input_noise_std", "disturbance_noise_std"},
-    "model": {"source"},
-}
 
 _SCHEMAS: dict[str, type[StrictModel]] = {"controller": ControllerConfig, "observer": ObserverConfig,
                                           "model": ModelConfig}
 
 
-def export_support(cfg: TuneConfig) -> None:
+def export_support(cfg: TuneConfig, carried: Mapping[str, frozenset[str]] = LOOP_OPTIONS) -> None:
     """Raise ValueError naming the first controller, observer or model option (set away from
-    its default) that the export does not carry, or an MPTSC loop the check cannot replay."""
+    its default) that the export does not carry (*carried*: the shipped loop's declaration,
+    :data:`mptsc.loop.LOOP_OPTIONS`), or an MPTSC loop the check cannot replay."""
     for section, schema in _SCHEMAS.items():
         values = getattr(cfg, section)
         for name, field in schema.model_fields.items():
-            if name in EXPORTED_FIELDS[section]:
+            if name in carried[section]:
                 continue
             default = field.get_default(call_default_factory=True)
             if getattr(values, name) != default:
@@ -160,7 +147,10 @@ def check_export(cfg: TuneConfig, params: dict[str, float]) -> ExportCheck:
                              setup.thresholds)
     options = runtime_options(setup)
     scenarios = list(cfg.scenarios.validation or cfg.scenarios.train)
-    batch, arrays = evaluator.simulate([Candidate("export", dict(params))], scenarios)
+    batch, arrays = evaluator.simulate([Candidate("export", dict(params))], scenarios, controller_record=True)
+    seen = batch.record
+    if seen is None:  # pragma: no cover - asked for above
+        raise RuntimeError("the simulation did not record what the controller saw")
     n_pre = int(round(cfg.scenarios.pre_roll_s / batch.dt))
     pc = setup.eq1.shape[0]
     pm = pc - 1 if setup.input_rate else pc
@@ -170,8 +160,10 @@ def check_export(cfg: TuneConfig, params: dict[str, float]) -> ExportCheck:
     for s, scenario in enumerate(scenarios):
         n = int(batch.n_steps[s])
         xhat, u = batch.xhat[0, s, :n], batch.u[0, s, :n]
-        z, x_f, rows = controller_inputs(setup, xhat, u, float(arrays.u0[s]), float(scenario.target), n_pre)
-        model = scheduled_models(setup, xhat[rows, 0], float(scenario.target))
+        # what the loop saw (the first sample after a pre-roll is left out: the input before it
+        # was not recorded, and the replay integrates from it)
+        rows = np.arange(1 if n_pre > 0 else 0, n)
+        z, x_f, model = seen.z[0, s, rows], seen.x_f[0, s, rows], seen.model[0, s, rows]
         finite = np.all(np.isfinite(z), axis=1)
         if not finite.all():  # a diverged run: keep its finite start
             last = int(np.argmin(finite))

@@ -25,8 +25,9 @@ from typing import Protocol
 import numpy as np
 
 from tuning.search.config import TuneConfig
-from tuning.sim.closed_loop import LANES, STATUS_OK, BatchResult, simulate
+from tuning.sim.closed_loop import LANES, BatchResult, simulate
 from tuning.sim.config import Scenario
+from tuning.sim.loop_state import STATUS_OK
 from tuning.sim.metrics import MetricSettings, penalty_metrics, score, step_metrics_rows
 from tuning.sim.plants import loop_setup, make_plant
 from tuning.sim.scenarios import Perturbation, ScenarioArrays, scenario_arrays
@@ -94,14 +95,17 @@ class SimulationEvaluator:
         self.u_ss_gain = float(self.setup.eq1[-1]) if cfg.controller.input_rate else 0.0
 
     def simulate(self, candidates: Sequence[Candidate], scenarios: Sequence[Scenario],
-                 pert: Perturbation | None = None) -> tuple[BatchResult, ScenarioArrays]:
+                 pert: Perturbation | None = None, *,
+                 controller_record: bool = False) -> tuple[BatchResult, ScenarioArrays]:
+        """The candidates on the scenarios (plant perturbed by *pert*) in one compiled batch;
+        *controller_record*: also record what the controller saw (``BatchResult.record``)."""
         arrays = scenario_arrays(
             self.plant, list(scenarios), [c.id for c in candidates], self.run_seed, self.u_ss_gain, pert
         )
         return simulate(
             self.setup, [c.params for c in candidates], arrays.plant_params, arrays.states,
             arrays.seeds, arrays.starts, arrays.targets, arrays.durations,
-            self.cfg.scenarios.pre_roll_s, arrays.u0, self.lanes,
+            self.cfg.scenarios.pre_roll_s, arrays.u0, self.lanes, controller_record,
         ), arrays
 
     def evaluate(

@@ -23,14 +23,9 @@ from plant_models.linear_benchmark import benchmark_plant
 from plant_models.valve import valve_initial_state
 from plant_models.valve_config import ValveConfig, load_valve_config
 from plant_models.valve_params import S_UDEL, valve_param_vector
-from tuning.sim.closed_loop import (
-    PLANT_LINEAR,
-    PLANT_VALVE,
-    LoopSetup,
-    linear_params,
-    make_setup,
-)
+from tuning.sim.closed_loop import LoopSetup, make_setup
 from tuning.sim.config import Scenario, SimConfig
+from tuning.sim.plant_steps import PLANT_LINEAR, PLANT_VALVE, linear_params
 from tuning.sim.scenarios import Perturbation
 
 __all__ = ["LinearPlant", "ValvePlant", "controller_model", "controller_models", "loop_setup", "make_plant"]

@@ -2,13 +2,13 @@
 
 :class:`SimModel` - for one validated config: the compiled loop set-up (observer, controller
 model, input set, bounds), the plant's per-scenario parameter vectors, start states and start
-inputs, the controller tables of a candidate (:meth:`SimModel.prepare`, the arguments of the
-per-sample pieces ``mptsc_decision`` / ``observer_update`` / ``initial_xhat`` of
-:mod:`tuning.sim.closed_loop` that the bench emulator runs in slices - bit identity with the
-one-call loop by construction), the scenario table (train then validation scenarios; a bench's
-``scenario_id`` is an index into it), :meth:`SimModel.simulate` ("run this candidate on this
-scenario in simulation", with the one-call compiled loop) and the per-scenario metrics with the
-same code as the simulation evaluator.
+inputs, the controller tables of a candidate (:meth:`SimModel.prepare`: what the bench emulator
+needs to run tuning's one compiled MPTSC loop, :func:`tuning.sim.mptsc_loop.run_mptsc`, in
+slices - bit identity with the one-call simulation by construction), the scenario table
+(train then validation scenarios; a bench's ``scenario_id`` is an index into it),
+:meth:`SimModel.simulate` ("run this candidate on this scenario in simulation", with the
+one-call compiled loop) and the per-scenario metrics with the same code as the simulation
+evaluator.
 """
 
 from __future__ import annotations
@@ -22,15 +22,11 @@ from numba.typed import List
 from mptsc.kernel import ControllerTables, Workspace, make_workspace
 from mptsc.parameters import MPTSC_PARAMETERS
 from plant_models.valve_params import P_NOISE_PCT
-from tuning.sim.closed_loop import (
-    LINEAR_NOISE_INDEX,
-    STATUS_OK,
-    feedforward,
-    simulate,
-    stack_tables,
-)
+from tuning.sim.closed_loop import feedforward, simulate, stack_tables
 from tuning.sim.config import Scenario, SimConfig
+from tuning.sim.loop_state import STATUS_OK
 from tuning.sim.metrics import MetricSettings, penalty_metrics, step_metrics
+from tuning.sim.plant_steps import LINEAR_NOISE_INDEX
 from tuning.sim.plants import loop_setup, make_plant
 from tuning.sim.scenarios import Perturbation, noise_seed
 
@@ -157,7 +153,7 @@ class SimModel:
         Returns:
             dict with ``t`` [s], ``x_ref``, ``x1`` (true position) [%], ``u`` [%],
             ``i_coil`` [A] (each (n,), NaN after a divergence), ``status`` (int,
-            ``tuning.sim.closed_loop.STATUS_*``), ``ok`` (bool).
+            ``tuning.sim.loop_state.STATUS_*``), ``ok`` (bool).
         """
         if seed is None:
             seed = self.seed(candidate_id, scenario_index, scenario)

@@ -18,9 +18,10 @@ from hil.bench.firmware_config import load_bench_config
 from hil.protocol.params import BenchParams
 from mptsc.export import float32_choice, float32_tables
 from mptsc.kernel import ControllerTables, make_workspace, select_index
+from mptsc.loop import schedule_index
 from plant_models.identification.model_set import scheduled_model
 from tests.hil.firmware_lib import DEFAULT_CONFIG, ONE_MODEL_CONFIG, TWO_MODEL_CONFIG, load
-from tuning.sim.closed_loop import candidate_tables, schedule_index
+from tuning.sim.closed_loop import candidate_tables
 from tuning.sim.sim_model import SimModel
 
 #: the export check's default --max-mismatch
@@ -257,7 +258,7 @@ def test_step_in_float32_within_the_export_tolerance(setup) -> None:
 
 def _two_model_states(setup, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Random controller states, references and the Python schedule's model of each sample
-    (tuning.sim.closed_loop.schedule_index on (ref - x_op, x̂1)); targets x_f of that model."""
+    (mptsc.loop.schedule_index on (ref - x_op, x̂1)); targets x_f of that model."""
     z, _ = _states(setup, rng, n)
     ref = rng.uniform(-100, 100, n)
     near = rng.random(n) < 0.2  # a fifth just at a switch point: |ref - x_op - x̂1| = T (+- a few ulp)

@@ -233,17 +233,16 @@ def test_reset_forgets_everything_and_counts_the_boot(lib) -> None:
 
 def _python_record(config, params: tuple, scenario_id: int) -> tuple[dict[str, np.ndarray], set[int]]:
     """The experiment the C bench's sim port runs (the identified linear model 0, ZOH, noise off),
-    computed with tuning's per-sample pieces (``mptsc_decision``, ``observer_update``,
-    ``initial_xhat``) and quantised as the record is; with the local models that served its samples
-    (``schedule_index``, as mptsc_decision picks them)."""
+    computed with tuning's one compiled MPTSC loop on the linear plant in deviation form and
+    quantised as the record is; with the local models that served its samples (the loop's record
+    of what the controller saw)."""
+    from numba.typed import List
+
     from hil.protocol.params import BenchParams
-    from mptsc.discretize import zoh
-    from tuning.sim.closed_loop import (
-        initial_xhat,
-        mptsc_decision,
-        observer_update,
-        schedule_index,
-    )
+    from tuning.sim.closed_loop import loop_constants
+    from tuning.sim.loop_state import RunSlot, new_record, start_state
+    from tuning.sim.mptsc_loop import run_mptsc
+    from tuning.sim.plant_steps import PLANT_LINEAR, linear_params
     from tuning.sim.sim_model import SimModel
 
     ecfg, tcfg = load_emulator_config(config)
@@ -251,27 +250,19 @@ def _python_record(config, params: tuple, scenario_id: int) -> tuple[dict[str, n
     s = sim.setup
     sc = sim.scenario_table()[scenario_id]
     prep = sim.prepare(BenchParams(*params).as_float32().as_params(), sc, 0)
-    Phi, Gamma = zoh(s.model_A, s.model_B, s.dt)
+    plant = linear_params(s.model_A, s.model_B, s.dt, 0.0, x_off=s.x_op, u_off=s.u_op)
     d = sc.start - s.x_op
-    x = d * s.eq1[: Phi.shape[0]]
+    x = d * s.eq1[None, : s.model_A.shape[0]]
     u = s.u_op + float(s.eq1[-1]) * d if s.input_rate else s.u_op
-    xhat = initial_xhat(s.obs_Phi.shape[0], s.eq1, s.input_rate, sc.start, s.x_op, u, s.u_op)
-    new, z, x_f, v_prev = np.zeros_like(xhat), np.zeros(s.eq1.size), np.zeros(s.eq1.size), np.zeros(1)
-    n = sim.n_steps(sc)
-    rows = {"x_ref": np.full(n, sc.target), "x1": np.zeros(n), "u": np.zeros(n), "i_coil": np.zeros(n)}
-    models = set()
-    for k in range(sim.pre_roll_steps() + n):
-        ref = sc.start if k < sim.pre_roll_steps() else sc.target
-        y = s.x_op + x[0]
-        models.add(int(schedule_index(s.thresholds, ref - s.x_op, xhat[0])))
-        u = mptsc_decision(prep.tables, prep.work, z, x_f, xhat, x, u, ref, s.eq1_set, s.thresholds, s.x_op,
-                           s.u_op, True, s.input_rate, s.u_min, s.u_max, s.dt, s.pattern, v_prev,
-                           s.shift_bounds, 0.0)
-        j = k - sim.pre_roll_steps()
-        if j >= 0:
-            rows["x1"][j], rows["u"][j] = y, u
-        observer_update(xhat, new, s.obs_Phi, s.obs_Gamma, s.obs_L, y, u, s.x_op, s.u_op)
-        x = Phi @ x + Gamma * (u - s.u_op)
+    const = loop_constants(s)
+    n_pre, n = sim.pre_roll_steps(), sim.n_steps(sc)
+    run = RunSlot(0, 0, float(sc.start), float(sc.target), 0.0, 0.0, n_pre, n)
+    state = start_state(PLANT_LINEAR, plant, np.ascontiguousarray(x), const, run, np.array([u]))
+    rec = new_record(1, 1, n, s.obs_Phi.shape[0], s.eq1.shape[0], controller=True)
+    run_mptsc(PLANT_LINEAR, plant, np.zeros((1, 0)), const, List([prep.tables]), prep.work, state, run, rec, 0,
+              n_pre + n)
+    rows = {"x_ref": np.full(n, sc.target), "x1": rec.y[0, 0], "u": rec.u[0, 0], "i_coil": np.zeros(n)}
+    models = {int(m) for m in rec.model[0, 0]}
     return {k: np.rint(v / (1e-4 if k == "i_coil" else 0.005)).astype(np.int16) for k, v in rows.items()}, models
 
 

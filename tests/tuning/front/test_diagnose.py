@@ -112,13 +112,13 @@ def test_cli_prints_and_writes_figures(tmp_path):
     assert bad.returncode == 1 and "controller.kind" in bad.stderr
 
 
-def test_scheduled_models_follow_the_documented_rule():
-    """The vectorised schedule equals the plain-Python rule of the model-set file on hand-made
+def test_loop_schedule_follows_the_documented_rule():
+    """The loop's schedule equals the plain-Python rule of the model-set file on hand-made
     estimates, including the threshold itself and the other side of the reference."""
+    from mptsc.loop import schedule_index
     from plant_models.identification.model_set import scheduled_model
     from tuning.search.config import load_config
     from tuning.search.evaluator import SimulationEvaluator
-    from tuning.sim.closed_loop import scheduled_models
 
     setup = SimulationEvaluator(load_config(REPO / "configs" / "valve_sim.toml")).setup
     assert setup.n_models == 2
@@ -126,7 +126,7 @@ def test_scheduled_models_follow_the_documented_rule():
     t = float(setup.thresholds[0])
     x1 = np.array([0.0, target - t, target - t + 1e-9, target + t, target + 2 * t, -50.0]) - setup.x_op
     expected = [scheduled_model(setup.thresholds, target - setup.x_op, float(x)) for x in x1]
-    assert list(scheduled_models(setup, x1, target)) == expected
+    assert [schedule_index(setup.thresholds, target - setup.x_op, float(x)) for x in x1] == expected
     assert set(expected) == {0, 1}
 
 
@@ -136,26 +136,24 @@ def test_two_models_each_sample_uses_the_model_that_served_it():
     the small-area model alone would have predicted something else."""
     from tuning.front.diagnose import diagnose
     from tuning.search.config import load_config
-    from tuning.search.evaluator import SimulationEvaluator
-    from tuning.sim.closed_loop import (
-        candidate_tables,
-        controller_inputs,
-        scheduled_models,
-    )
+    from tuning.search.evaluator import Candidate, SimulationEvaluator
+    from tuning.sim.closed_loop import candidate_tables
 
     cfg = load_config(REPO / "configs" / "valve_sim.toml", {"scenarios.pre_roll_s": 0.0})
     large = [s.model_copy(update={"duration_s": 0.02}) for s in cfg.scenarios.train if abs(s.target - s.start) > 50]
     diag = diagnose(cfg, VALVE, large, map_points=5)
-    setup = SimulationEvaluator(cfg).setup
+    ev = SimulationEvaluator(cfg)
+    setup = ev.setup
+    batch, _ = ev.simulate([Candidate("simulate", dict(VALVE))], large, controller_record=True)
+    assert batch.record is not None
     tables = [candidate_tables(setup, VALVE, m) for m in range(2)]
     k = int(diag.scenarios[0].offsets[0])
-    for sc, sd in zip(large, diag.scenarios, strict=True):
+    for s, sd in enumerate(diag.scenarios):
         assert sd.model_share.shape == (2,) and np.all(sd.model_share > 0.01)
-        z, _, rows = controller_inputs(setup, sd.xhat, sd.u, float(sd.u[0]), sc.target, 0)
-        models = scheduled_models(setup, sd.xhat[rows, 0], sc.target)
+        np.testing.assert_array_equal(batch.u[0, s, : sd.t.size], sd.u)  # the run diagnose saw
+        z, models = batch.record.z[0, s, : sd.t.size], batch.record.model[0, s, : sd.t.size]
         v = np.diff(sd.u) / setup.dt
         differs = 0
-        assert list(rows) == list(range(sd.t.size))
         for n in range(1, sd.t.size - k, 37):  # from sample 1 on, z[n] depends only on recorded u (not u0)
             m = int(models[n])
             own = tables[m].phi[0] @ z[n] + v[n - 1] * tables[m].gamma[0]

@@ -22,27 +22,33 @@ def _params_file(path, params=PARAMS, run=None):
     return path
 
 
-def test_controller_inputs_rebuild_what_the_loop_decided():
-    """Feeding the rebuilt (z, x_f) to the kernel reproduces every recorded input (fixed input
-    set: the paper-faithful config; the adaptive one is replayed in test_controller_options.py)."""
+def test_recorded_controller_inputs_reproduce_what_the_loop_decided():
+    """Feeding the recorded (z, x_f) - what the loop saw - to the kernel reproduces every recorded
+    input (fixed input set: the paper-faithful config; the adaptive one is replayed in
+    test_controller_options.py), and z holds the recorded previous input and estimate."""
     from mptsc.kernel import make_workspace, select_index
     from tuning.search.config import load_config
     from tuning.search.evaluator import Candidate, SimulationEvaluator
-    from tuning.sim.closed_loop import candidate_tables, controller_inputs
+    from tuning.sim.closed_loop import candidate_tables
 
     cfg = load_config(REPO / "configs" / "valve_sim_paper.toml")
     ev = SimulationEvaluator(cfg)
     scenarios = list(cfg.scenarios.validation)
-    batch, arrays = ev.simulate([Candidate("c", PARAMS)], scenarios)
+    batch, arrays = ev.simulate([Candidate("c", PARAMS)], scenarios, controller_record=True)
+    assert batch.record is not None
     tables = candidate_tables(ev.setup, PARAMS)
     work = make_workspace(tables)
+    pm = ev.setup.model_A.shape[0]
     for s, scenario in enumerate(scenarios):
         n = int(batch.n_steps[s])
         u = batch.u[0, s, :n]
-        z, x_f, samples = controller_inputs(ev.setup, batch.xhat[0, s, :n], u, float(arrays.u0[s]),
-                                            scenario.target, 0)
+        z, x_f = batch.record.z[0, s, :n], batch.record.x_f[0, s, :n]
         previous = np.concatenate([[arrays.u0[s]], u[:-1]])
-        v = np.array([tables.inputs[select_index(tables, z[k], x_f[k], work)] for k in range(len(samples))])
+        np.testing.assert_array_equal(z[:, :pm], batch.xhat[0, s, :n, :pm])
+        d = batch.xhat[0, s, :n, pm] if batch.xhat.shape[-1] > pm else 0.0  # the disturbance estimate
+        np.testing.assert_array_equal(z[:, pm], (previous - ev.setup.u_op) + d)
+        np.testing.assert_array_equal(x_f, (scenario.target - ev.setup.x_op) * np.tile(ev.setup.eq1, (n, 1)))
+        v = np.array([tables.inputs[select_index(tables, z[k], x_f[k], work)] for k in range(n)])
         rebuilt = np.clip(previous + v * batch.dt, ev.setup.u_min, ev.setup.u_max)
         np.testing.assert_array_equal(rebuilt, u)
         assert np.ptp(v) > 0  # the controller did act
@@ -146,18 +152,16 @@ def test_check_carries_the_default_options():
     assert check.mismatch_rate < 0.01
 
 
-def test_check_refuses_what_the_export_does_not_carry(monkeypatch):
+def test_check_refuses_what_the_export_does_not_carry():
+    from mptsc.loop import LOOP_OPTIONS
     from tuning.front import export_check
     from tuning.search.config import load_config
 
     cfg = load_config(REPO / "configs" / "valve_sim_one_model.toml", {"controller.fine_step": 5000.0})
     export_check.export_support(cfg)  # carried: no error
-    fields = {**export_check.EXPORTED_FIELDS,
-              "controller": export_check.EXPORTED_FIELDS["controller"] - {"fine_step"}}
-    monkeypatch.setattr(export_check, "EXPORTED_FIELDS", fields)
+    fields = {**LOOP_OPTIONS, "controller": LOOP_OPTIONS["controller"] - {"fine_step"}}
     with pytest.raises(ValueError, match="controller.fine_step: not carried by the export"):
-        export_check.check_export(cfg, PARAMS)
-    monkeypatch.undo()
+        export_check.export_support(cfg, fields)
     rolled = load_config(REPO / "configs" / "valve_sim.toml", {"scenarios.pre_roll_s": 0.001})
     with pytest.raises(ValueError, match="scenarios.pre_roll_s"):
         export_check.check_export(rolled, PARAMS)
@@ -168,9 +172,9 @@ def test_check_refuses_what_the_export_does_not_carry(monkeypatch):
 
 def test_every_schema_field_is_either_exported_or_refused():
     """A new controller, observer or model option is refused until the export carries it."""
-    from tuning.front.export_check import EXPORTED_FIELDS
+    from mptsc.loop import LOOP_OPTIONS
     from tuning.sim.config import ControllerConfig, ModelConfig, ObserverConfig
 
     for section, schema in (("controller", ControllerConfig), ("observer", ObserverConfig),
                             ("model", ModelConfig)):
-        assert EXPORTED_FIELDS[section] <= set(schema.model_fields), section
+        assert LOOP_OPTIONS[section] <= set(schema.model_fields), section

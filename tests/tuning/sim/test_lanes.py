@@ -13,7 +13,8 @@ from tests.tuning.tune_helpers import REPO
 from tuning.search.config import load_config
 from tuning.search.evaluator import Candidate, SimulationEvaluator
 from tuning.search.problem import TuningProblem
-from tuning.sim.closed_loop import STATUS_DIVERGED, STATUS_OK, simulate
+from tuning.sim.closed_loop import simulate
+from tuning.sim.loop_state import STATUS_DIVERGED, STATUS_OK
 
 FIELDS = ("y", "x", "u", "xhat", "aux", "status")
 SCENARIOS = [

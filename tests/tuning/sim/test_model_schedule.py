@@ -6,10 +6,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from mptsc.loop import schedule_index
 from plant_models.identification.model_set import scheduled_model
 from tests.mptsc.reference import reference_choice, reference_costs
 from tests.tuning.tune_helpers import REPO
-from tuning.sim.closed_loop import schedule_index
 
 PARAMS = {"q11": 16.0, "q22": 3e-6, "zeta": 8.0, "lambda": 0.95, "t_p": 0.0006}
 MODELS = REPO / "configs" / "valve_models.toml"
