@@ -88,6 +88,7 @@ def _candidates(cfg, n: int, seed: int) -> list[Candidate]:
     return [Candidate(f"h{i}", p) for i, p in enumerate(problem.decode(X))]
 
 
+@pytest.mark.slow  # about 100 s: the suite runs it, make check does not
 @settings(max_examples=20, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(options=loop_options(), seed=st.integers(0, 2**16), cuts=st.lists(st.integers(1, 40), min_size=1, max_size=6))
 def test_lanes_and_slices_give_the_bits_of_one_call(model_files, options, seed, cuts) -> None:
