@@ -1,4 +1,5 @@
-/* MPTSC tables and step (see mptsc_c.h; mirrors mptsc.kernel and mptsc.prediction). */
+/* MPTSC tables, step and loop sample (see mptsc_c.h; mirrors mptsc.kernel, mptsc.prediction
+ * and mptsc.loop). */
 #include <math.h>
 #include <string.h>
 
@@ -117,14 +118,19 @@ int mptsc_build_tables(mptsc_tables_t *t, int model, double q11, double q22, dou
     return 0;
 }
 
-int mptsc_schedule(double ref_dev, double x1_dev)
+int mptsc_schedule_in(const double *thresholds, int n_thresholds, double ref_dev, double x1_dev)
 {
-    /* tuning.sim.closed_loop.schedule_index: same difference, same comparison */
+    /* mptsc.loop.schedule_index: same difference, same comparison */
     const double e = fabs(ref_dev - x1_dev);
     int m = 0, t;
-    for (t = 0; t < BCFG_N_MODELS - 1; ++t)
-        if (e >= bench_cfg.thresholds[t]) m += 1;
+    for (t = 0; t < n_thresholds; ++t)
+        if (e >= thresholds[t]) m += 1;
     return m;
+}
+
+int mptsc_schedule(double ref_dev, double x1_dev)
+{
+    return mptsc_schedule_in(bench_cfg.thresholds, BCFG_N_MODELS - 1, ref_dev, x1_dev);
 }
 
 static int choose_index(const real_t *costs, const real_t *violation)
@@ -212,6 +218,145 @@ int mptsc_select(const mptsc_tables_t *t, const real_t *x, const real_t *x_f, mp
     return choose_index(w->costs, w->violation);
 }
 
+/* ------------------------------------------------------------------ one loop sample */
+/* the input disturbance d: the observer's last state (present when BCFG_PO = pm + 1,
+ * mptsc_loop_check; indexed so that a build without it has no out-of-bounds code) */
+#define D_STATE (BCFG_PO - 1)
+
+static int model_states(const mptsc_loop_t *c) { return c->input_rate ? BCFG_PC - 1 : BCFG_PC; }
+
+void mptsc_loop_from_cfg(mptsc_loop_t *c)
+{
+    int i;
+    memset(c, 0, sizeof *c);
+    c->obs_phi = bench_cfg.obs_Phi;
+    c->obs_gamma = bench_cfg.obs_Gamma;
+    c->obs_L = bench_cfg.obs_L;
+    c->target = bench_cfg.eq1;
+    c->thresholds = bench_cfg.thresholds;
+    c->n_models = BCFG_N_MODELS;
+    for (i = 0; i < 5; ++i) c->pattern[i] = bench_cfg.pattern[i];
+    c->inputs = bench_cfg.inputs;
+    c->x_op = bench_cfg.x_op;
+    c->u_op = bench_cfg.u_op;
+    c->u_min = bench_cfg.u_min;
+    c->u_max = bench_cfg.u_max;
+    c->dt = bench_cfg.dt;
+    c->input_rate = BCFG_INPUT_RATE;
+    c->observer_on = 1;
+    c->shift_bounds = BCFG_SHIFT_BOUNDS;
+}
+
+int mptsc_loop_check(const mptsc_loop_t *c)
+{
+    const int pm = model_states(c);
+    if (!c->obs_phi || !c->obs_gamma || !c->obs_L || !c->target || !c->inputs) return -1;
+    if (c->n_models < 1 || c->n_models > BCFG_N_MODELS || (c->n_models > 1 && !c->thresholds)) return -1;
+    if (!c->observer_on || pm != BCFG_PM || (BCFG_PO != pm && BCFG_PO != pm + 1)) return -1;
+    if (c->pattern[0] > 0.0 && !(c->pattern[0] >= 1.0 && c->pattern[0] <= (double)BCFG_NU)) return -1;
+    return 0;
+}
+
+void mptsc_loop_begin(const mptsc_loop_t *c, mptsc_loop_state_t *s, double start, double u_hold, double ff)
+{
+    /* mptsc.loop.start_estimate: the model equilibrium at start (+ the disturbance that explains
+     * the holding input) */
+    const int pm = model_states(c);
+    const double dstart = start - c->x_op;
+    int i;
+    s->u = u_hold - ff;
+    for (i = 0; i < BCFG_PO; ++i) s->xhat[i] = 0.0;
+    for (i = 0; i < pm; ++i) s->xhat[i] = dstart * c->target[0][i];
+    if (BCFG_PO > pm && c->input_rate) s->xhat[D_STATE] = dstart * c->target[0][pm] - (s->u - c->u_op);
+    s->v_prev = 0.0;
+    s->model = 0;
+    for (i = 0; i < BCFG_NU; ++i) s->inputs[i] = c->inputs[i];
+}
+
+/* mptsc.adaptive_inputs.fill_adaptive_inputs: coarse grid + fine grid around v_prev */
+static void fill_adaptive(const double pattern[5], double v_prev, double *inputs)
+{
+    const int n_coarse = (int)pattern[0], last = n_coarse - 1, m = (BCFG_NU - n_coarse - 1) / 2;
+    const double step = pattern[1], lo = pattern[2], hi = pattern[3];
+    const double ratio = pattern[4], spacing = (hi - lo) / last;
+    int i;
+    for (i = 0; i < last; ++i) inputs[i] = i * spacing + lo;
+    inputs[last] = hi;
+    if (ratio == 0.0) {
+        for (i = 0; i < BCFG_NU - n_coarse; ++i) {
+            double c = v_prev + (i - m) * step;
+            inputs[n_coarse + i] = c < lo ? lo : (c > hi ? hi : c);
+        }
+    } else { /* geometric: v_prev, v_prev +- step ratio^(k-1), by repeated multiplication */
+        double d = step, c = v_prev;
+        inputs[n_coarse + m] = c < lo ? lo : (c > hi ? hi : c);
+        for (i = 1; i <= m; ++i) {
+            c = v_prev + d;
+            inputs[n_coarse + m + i] = c < lo ? lo : (c > hi ? hi : c);
+            c = v_prev - d;
+            inputs[n_coarse + m - i] = c < lo ? lo : (c > hi ? hi : c);
+            d = d * ratio;
+        }
+    }
+}
+
+double mptsc_loop_step(const mptsc_loop_t *c, mptsc_tables_t *tables, mptsc_loop_state_t *s,
+                       double y, double ref, double ff)
+{
+    const int pm = model_states(c);
+    double z[BCFG_PC], x_f[BCFG_PC], xnew[BCFG_PO], v;
+    real_t rz[BCFG_PC], rx_f[BCFG_PC];
+    mptsc_tables_t *t;
+    int i, k, idx;
+    /* the scheduled model's tables and target, the controller state (mptsc.loop: schedule_index,
+     * target_entry, state_entry, input_entry, bounds_moved) */
+    s->model = mptsc_schedule_in(c->thresholds, c->n_models - 1, ref - c->x_op, s->xhat[0]);
+    t = &tables[s->model];
+    for (i = 0; i < BCFG_PC; ++i) x_f[i] = (ref - c->x_op) * c->target[s->model][i];
+    for (i = 0; i < pm; ++i) z[i] = s->xhat[i];
+    if (c->input_rate) {
+        z[pm] = s->u - c->u_op;
+        if (BCFG_PO > pm) {
+            z[pm] += s->xhat[D_STATE];
+            if (c->shift_bounds) {
+                /* bound_applied_input: the u bounds of u + d move with the disturbance estimate */
+                t->rx_min[pm] = (real_t)(c->u_min - ff - c->u_op + s->xhat[D_STATE]);
+                t->rx_max[pm] = (real_t)(c->u_max - ff - c->u_op + s->xhat[D_STATE]);
+            }
+        }
+    }
+    if (c->pattern[0] > 0.0) {
+        fill_adaptive(c->pattern, s->v_prev, s->inputs);
+        for (i = 0; i < BCFG_NU; ++i) t->rinputs[i] = (real_t)s->inputs[i];
+    }
+    /* the step (real_t) */
+    for (i = 0; i < BCFG_PC; ++i) { rz[i] = (real_t)z[i]; rx_f[i] = (real_t)x_f[i]; }
+    idx = mptsc_select(t, rz, rx_f, &s->work);
+    v = s->inputs[idx];
+    s->v_prev = v;
+    /* mptsc.loop.integrate */
+    if (c->input_rate) {
+        const double lo = c->u_min - ff, hi = c->u_max - ff;
+        double un = s->u + v * c->dt;
+        if (lo > un) un = lo;
+        if (un > hi) un = hi;
+        s->u = un;
+    } else {
+        s->u = v;
+    }
+    /* the observer, predictor form (mptsc.loop.observer_start, then the Phi x_hat terms in order) */
+    {
+        const double innovation = (y - c->x_op) - s->xhat[0];
+        for (i = 0; i < BCFG_PO; ++i) {
+            double sum = c->obs_gamma[i] * (s->u - c->u_op) + c->obs_L[i] * innovation;
+            for (k = 0; k < BCFG_PO; ++k) sum += c->obs_phi[i][k] * s->xhat[k];
+            xnew[i] = sum;
+        }
+        for (i = 0; i < BCFG_PO; ++i) s->xhat[i] = xnew[i];
+    }
+    return s->u + ff;
+}
+
 int mptsc_table_copy(const mptsc_tables_t *t, int which, double *out, int cap)
 {
     const double *src;
@@ -234,3 +379,5 @@ size_t mptsc_tables_sizeof(void) { return sizeof(mptsc_tables_t); }
 size_t mptsc_work_sizeof(void) { return sizeof(mptsc_work_t); }
 int mptsc_real_bytes(void) { return (int)sizeof(real_t); }
 int mptsc_n_models(void) { return BCFG_N_MODELS; }
+size_t mptsc_loop_sizeof(void) { return sizeof(mptsc_loop_t); }
+size_t mptsc_loop_state_sizeof(void) { return sizeof(mptsc_loop_state_t); }
