@@ -35,7 +35,9 @@ LDFLAGS_ALL := -fsanitize=address,undefined
 endif
 LDLIBS := -lm
 
-CORE := src/crc32.c src/expm.c src/mptsc.c src/bench.c src/config.c ports/sim_plant.c
+# the core: the controller (mptsc.c, expm.c; no HAL), the experiment runner (experiment.c), the
+# protocol state machine (bench.c), the generated configuration (config.c), the sim plant
+CORE := src/crc32.c src/expm.c src/mptsc.c src/experiment.c src/bench.c src/config.c ports/sim_plant.c
 HEADERS := $(wildcard include/*.h ports/*.h) $(GEN)/bench_config.h $(GEN)/bench_config_data.h
 CORE_OBJ := $(patsubst %.c,$(BUILD)/obj/%.o,$(CORE))
 PIC_OBJ := $(patsubst %.c,$(BUILD)/pic/%.o,$(CORE))

@@ -81,6 +81,15 @@ def load(build: str, step: str = "double", config: Path = DEFAULT_CONFIG) -> C.C
     lib.mptsc_schedule.argtypes = [C.c_double, C.c_double]
     lib.mptsc_select.argtypes = [P, P, P, P]
     lib.mptsc_table_copy.argtypes = [P, C.c_int, P, C.c_int]
+    # the controller half of one sample (mptsc_c.h): constants, tables, state, y, ref, ff
+    lib.mptsc_schedule_in.argtypes = [P, C.c_int, C.c_double, C.c_double]
+    lib.mptsc_loop_sizeof.restype = C.c_size_t
+    lib.mptsc_loop_state_sizeof.restype = C.c_size_t
+    lib.mptsc_loop_from_cfg.argtypes = [P]
+    lib.mptsc_loop_check.argtypes = [P]
+    lib.mptsc_loop_begin.argtypes = [P, P, C.c_double, C.c_double, C.c_double]
+    lib.mptsc_loop_step.argtypes = [P, P, P, C.c_double, C.c_double, C.c_double]
+    lib.mptsc_loop_step.restype = C.c_double
     lib.bench_counters.restype = C.POINTER(Counters)
     lib.bench_counters.argtypes = [P]
     lib.bench_status.argtypes = [P, P]

@@ -1,8 +1,11 @@
-/* The bench side of hil/protocol/PROTOCOL.md (mptsc-bench-1.0) in portable C99.
+/* The bench side of hil/protocol/PROTOCOL.md (mptsc-bench-1.0) in portable C99: the
+ * protocol state machine (frames, IDENT, heartbeat and lease, parameters, START, upload,
+ * replies). It drives the experiment runner (experiment.h), which runs the controller
+ * (mptsc_c.h).
  *
  * One bench_t holds everything (no malloc, no OS calls, fixed buffers sized by the
  * compiled-in configuration, see bench_cfg.h). The target provides a bench_hal_t (plant I/O,
- * microsecond clock, CAN) and calls, in its main loop:
+ * microsecond clock, CAN; bench_hal.h) and calls, in its main loop:
  *
  *   bench_poll(b)        receive pending frames (at most BENCH_RX_PER_POLL), heartbeat, lease
  *                        watchdog, upload streaming;
@@ -18,7 +21,8 @@
 #include <stdint.h>
 
 #include "bench_cfg.h"
-#include "mptsc_c.h"
+#include "bench_hal.h"
+#include "experiment.h"
 
 #define BENCH_PROTOCOL "mptsc-bench-1.0"
 #define BENCH_SAMPLE_US 100u        /* 10 kHz */
@@ -30,27 +34,10 @@
 #if BCFG_MAX_SAMPLES > BENCH_MAX_SAMPLES_PROTOCOL
 #error "scenario longer than the protocol's 49152 samples"
 #endif
-#define BENCH_RECORD_BYTES (BCFG_MAX_SAMPLES * 8)
+#define BENCH_RECORD_BYTES EXPERIMENT_RECORD_BYTES
 #define BENCH_BLOCK_FRAMES 32
 #define BENCH_BLOCK_BYTES (6 * BENCH_BLOCK_FRAMES)
 #define BENCH_MAX_BLOCKS ((BENCH_RECORD_BYTES + BENCH_BLOCK_BYTES - 1) / BENCH_BLOCK_BYTES)
-
-/* frame flags */
-#define BENCH_FRAME_EXT 0x01u
-#define BENCH_FRAME_RTR 0x02u
-#define BENCH_FRAME_ERR 0x04u
-#define BENCH_FRAME_FD 0x08u
-
-typedef struct bench_frame {
-    uint32_t id;      /* identifier (11 or 29 bit) */
-    uint8_t len;      /* data bytes (0..8 classic) */
-    uint8_t flags;    /* BENCH_FRAME_* */
-    uint8_t data[8];
-    /* arrival time on the HAL's clock_us [us] (receive timestamp of the driver), 0 = unknown;
-     * the bench judges a host's lease by it, so a host frame that waited in the receive queue
-     * while the bench was busy counts when it arrived (0: when it is processed). Ignored on send. */
-    uint64_t t_us;
-} bench_frame_t;
 
 enum bench_offset {
     OFF_ABORT = 0x00, OFF_TAKE = 0x01, OFF_RELEASE = 0x02, OFF_START = 0x03,
@@ -66,25 +53,7 @@ enum bench_error {
     E_PARAMS_INCOMPLETE = 5, E_DIGEST_MISMATCH = 6, E_LEASE_EXPIRED = 7, E_WATCHDOG = 8,
     E_LIMIT = 9, E_NO_RECORD = 10, E_INTERNAL = 11
 };
-enum bench_outcome { OUT_COMPLETE = 0, OUT_LIMIT_ABORT = 1, OUT_WATCHDOG_ABORT = 2, OUT_HOST_ABORT = 3, OUT_FAULT = 4 };
-enum bench_limit { LIM_NONE = 0, LIM_POSITION = 1, LIM_CURRENT = 2, LIM_INPUT = 3, LIM_RATE = 4 };
-
-/* What the target provides. Every function gets ctx. Plant units: % stroke, % command, A. */
-typedef struct bench_hal {
-    void *ctx;
-    /* bring the valve to x1 = start [%] (pre-positioning) and return the input that holds
-     * it there in *u_hold [%]; 0 ok, non-zero: the bench cannot (START answered BAD_VALUE) */
-    int (*plant_begin)(void *ctx, double start, double *u_hold);
-    double (*read_position)(void *ctx);  /* measured x1 of this sample [% stroke] */
-    double (*read_current)(void *ctx);   /* coil current of this sample [A] */
-    void (*write_input)(void *ctx, double u); /* command for the next sample period [%] */
-    void (*safe_state)(void *ctx);       /* coil current set point 0 (spring to fail-safe) */
-    uint64_t (*clock_us)(void *ctx);     /* monotonic microseconds */
-    /* 0: sent; non-zero: not sent now (TX queue full / bus off): the bench retries upload
-     * frames later and counts other frames as send errors */
-    int (*can_send)(void *ctx, const bench_frame_t *f);
-    int (*can_recv)(void *ctx, bench_frame_t *f); /* 1: got a frame, 0: none pending */
-} bench_hal_t;
+/* RESULT's outcome and limit codes: enum bench_outcome, enum bench_limit (experiment.h) */
 
 typedef struct bench_counters {
     uint32_t frames, foreign, malformed, unexpected, refused, duplicates;
@@ -112,17 +81,10 @@ typedef struct bench {
     int cache_next;
     /* experiment */
     uint32_t run_owner;
-    uint8_t run_seq, fault_pending;
-    int32_t scenario, k, n_total, n_rec;
-    double start, target, u;
-    double inputs[BCFG_NU], v_prev; /* this sample's candidates, the previous input (rate) */
-    double xhat[BCFG_PO], xnew[BCFG_PO], z[BCFG_PC], x_f[BCFG_PC]; /* observer, step inputs */
-    real_t rz[BCFG_PC], rx_f[BCFG_PC];                               /* as the step sees them */
-    mptsc_tables_t tables[BCFG_N_MODELS]; /* one table set per local model (built at START) */
-    int model;                            /* the local model of the last sample */
-    mptsc_work_t work;
+    uint8_t run_seq;
+    experiment_t exp;
     /* record and upload */
-    uint8_t record[BENCH_RECORD_BYTES];
+    int32_t n_rec;           /* samples of the record being uploaded */
     uint32_t record_crc;
     int has_result;
     bench_frame_t result;

@@ -1,4 +1,5 @@
-/* The protocol state machine and the experiment runner (hil/protocol/PROTOCOL.md). */
+/* The protocol state machine (hil/protocol/PROTOCOL.md): frames, IDENT, heartbeat and lease,
+ * parameters, START, upload, replies. The experiment itself is experiment.c's. */
 #include <math.h>
 #include <string.h>
 
@@ -83,19 +84,20 @@ static bench_frame_t error(bench_t *b, int off, uint32_t sid, uint8_t seq, int c
     return f;
 }
 
-static uint16_t duration_ms(const bench_t *b)
+static uint16_t duration_ms(int32_t n_rec)
 {
-    double ms = nearbyint(b->n_rec * 1000.0 / 10000.0);
+    double ms = nearbyint(n_rec * 1000.0 / 10000.0);
     return ms > 65535.0 ? 0xFFFFu : (uint16_t)ms;
 }
 
-static bench_frame_t result(const bench_t *b, uint32_t sid, int outcome, int limit)
+/* RESULT of a run that recorded n_rec samples */
+static bench_frame_t result(const bench_t *b, uint32_t sid, int outcome, int limit, int32_t n_rec)
 {
     bench_frame_t f = frame(b, OFF_RESULT);
     put_u32(f.data, sid);
     f.data[4] = (uint8_t)outcome;
     f.data[5] = (uint8_t)limit;
-    put_u16(f.data + 6, duration_ms(b));
+    put_u16(f.data + 6, duration_ms(n_rec));
     return f;
 }
 
@@ -133,6 +135,7 @@ void bench_init(bench_t *b, const bench_hal_t *hal, uint16_t base_id, uint16_t b
 {
     memset(b, 0, sizeof *b);
     b->hal = hal;
+    experiment_init(&b->exp, hal);
     b->base_id = base_id;
     b->boot_counter = boot_counter;
     b->lease_us = 1000000u;
@@ -163,26 +166,31 @@ static void fault(bench_t *b, replies_t *out)
     b->counters.faults++;
     clear_upload(b);
     b->has_result = 0;
-    if (b->owner) add(out, result(b, b->owner, OUT_FAULT, LIM_NONE));
+    if (b->owner) add(out, result(b, b->owner, OUT_FAULT, LIM_NONE, b->n_rec));
 }
 
-/* RESULT, UPLOAD_INFO, state UPLOADING (ERROR(LIMIT) first after a limit; FAULT if the
- * record holds a value outside its int16 range). The valve is in the safe state. */
-static void finish(bench_t *b, int outcome, int limit, replies_t *out)
+/* After the experiment stopped (the runner has put the valve in the safe state): RESULT,
+ * UPLOAD_INFO, state UPLOADING (ERROR(LIMIT) first after a limit; FAULT if the record holds a
+ * value outside its int16 range). */
+static void finish(bench_t *b, replies_t *out)
 {
-    b->hal->safe_state(b->hal->ctx);
+    const experiment_result_t *r = experiment_result(&b->exp);
+    const int outcome = r->outcome, limit = r->limit;
+    size_t n_bytes;
+    const uint8_t *record = experiment_record(&b->exp, &n_bytes);
     b->last_outcome = (uint8_t)outcome;
     b->last_limit = (uint8_t)limit;
+    b->n_rec = r->n_rec;
     if (outcome == OUT_LIMIT_ABORT) {
         b->counters.limit_aborts++;
         b->last_error = E_LIMIT;
     }
-    if (b->fault_pending) {
+    if (r->record_fault) {
         fault(b, out);
         return;
     }
-    b->record_crc = crc32_update(0, b->record, (size_t)b->n_rec * 8u);
-    b->result = result(b, b->run_owner, outcome, limit);
+    b->record_crc = crc32_update(0, record, n_bytes);
+    b->result = result(b, b->run_owner, outcome, limit, b->n_rec);
     b->has_result = 1;
     b->state = ST_UPLOADING;
     clear_upload(b);
@@ -203,7 +211,8 @@ static void finish(bench_t *b, int outcome, int limit, replies_t *out)
 static void host_abort(bench_t *b, replies_t *out)
 {
     b->counters.host_aborts++;
-    finish(b, OUT_HOST_ABORT, LIM_NONE, out);
+    experiment_abort(&b->exp, OUT_HOST_ABORT);
+    finish(b, out);
 }
 
 static void check_lease(bench_t *b, uint64_t now)
@@ -214,9 +223,9 @@ static void check_lease(bench_t *b, uint64_t now)
         if (b->state == ST_FAULT) return; /* FAULT is left only by a reset */
         if (b->state == ST_RUNNING) {
             bench_frame_t f;
-            b->hal->safe_state(b->hal->ctx);
+            experiment_abort(&b->exp, OUT_WATCHDOG_ABORT);
             b->counters.watchdog_aborts++;
-            f = result(b, owner, OUT_WATCHDOG_ABORT, LIM_NONE);
+            f = result(b, owner, OUT_WATCHDOG_ABORT, LIM_NONE, experiment_result(&b->exp)->n_rec);
             send(b, &f);
             b->last_outcome = OUT_WATCHDOG_ABORT;
             b->last_error = E_WATCHDOG;
@@ -240,37 +249,13 @@ static int lease_check(bench_t *b, uint32_t sid, uint64_t now)
 /* ------------------------------------------------------------------ experiment start */
 static int begin(bench_t *b)
 {
-    double p[5], u0 = 0.0, dstart;
-    int i;
-    uint32_t sc = b->param_bits[5];
-    for (i = 0; i < 5; ++i) p[i] = (double)bits_to_f32(b->param_bits[i]);
-    if (sc >= (uint32_t)BCFG_N_SCEN) return -1;
-    if (bench_cfg.sc_steps[sc] > BCFG_MAX_SAMPLES) return -1;
-    /* every local model's tables (tuning.sim.sim_model.SimModel.prepare refuses the candidate
-     * if any of them is not finite) */
-    for (i = 0; i < BCFG_N_MODELS; ++i)
-        if (mptsc_build_tables(&b->tables[i], i, p[0], p[1], p[2], p[3], p[4]) != 0) return -1;
-    b->model = 0;
-    b->scenario = (int32_t)sc;
-    b->start = bench_cfg.sc_start[sc];
-    b->target = bench_cfg.sc_target[sc];
-    if (b->hal->plant_begin(b->hal->ctx, b->start, &u0) != 0 || !isfinite(u0)) return -1;
-    /* tuning.sim.closed_loop.initial_xhat: the model equilibrium at start (+ the disturbance that
-     * explains the holding input) */
-    dstart = b->start - bench_cfg.x_op;
-    for (i = 0; i < BCFG_PO; ++i) b->xhat[i] = 0.0;
-    for (i = 0; i < BCFG_PM; ++i) b->xhat[i] = dstart * bench_cfg.eq1[0][i];
-#if BCFG_INPUT_RATE
-    if (BCFG_PO > BCFG_PM) b->xhat[BCFG_PO - 1] = dstart * bench_cfg.eq1[0][BCFG_PM] - (u0 - bench_cfg.u_op);
-#endif
-    b->u = u0;
-    b->v_prev = 0.0;
-    for (i = 0; i < BCFG_NU; ++i) b->inputs[i] = bench_cfg.inputs[i];
-    b->k = 0;
-    b->n_rec = 0;
-    b->n_total = bench_cfg.n_pre + bench_cfg.sc_steps[sc];
-    b->fault_pending = 0;
-    return 0;
+    experiment_params_t p;
+    p.q11 = (double)bits_to_f32(b->param_bits[0]);
+    p.q22 = (double)bits_to_f32(b->param_bits[1]);
+    p.zeta = (double)bits_to_f32(b->param_bits[2]);
+    p.lambda = (double)bits_to_f32(b->param_bits[3]);
+    p.t_p = (double)bits_to_f32(b->param_bits[4]);
+    return experiment_begin(&b->exp, &p, b->param_bits[5]);
 }
 
 /* ------------------------------------------------------------------ commands */
@@ -485,12 +470,12 @@ static void stream(bench_t *b, int budget)
             int off = first + 6 * b->up_frame, n = nbytes - off < 6 ? nbytes - off : 6;
             f = frame(b, OFF_UPLOAD_DATA);
             put_u16(f.data, (uint16_t)(b->up_block * BENCH_BLOCK_FRAMES + b->up_frame));
-            memcpy(f.data + 2, b->record + off, (size_t)n);
+            memcpy(f.data + 2, experiment_record(&b->exp, NULL) + off, (size_t)n);
         } else {
             f = frame(b, OFF_UPLOAD_BLOCK_CRC);
             put_u16(f.data, (uint16_t)b->up_block);
             f.data[2] = (uint8_t)nfr;
-            put_u32(f.data + 4, crc32_update(0, b->record + first, (size_t)len));
+            put_u32(f.data + 4, crc32_update(0, experiment_record(&b->exp, NULL) + first, (size_t)len));
         }
         if (b->hal->can_send(b->hal->ctx, &f) != 0) return; /* TX queue full: retry later */
         if (++b->up_frame > nfr) b->up_block = -1;
@@ -520,117 +505,16 @@ void bench_poll(bench_t *b)
 }
 
 /* ------------------------------------------------------------------ the 10 kHz sample */
-static int store(uint8_t *p, double value, double scale)
-{
-    double raw = nearbyint(value / scale);
-    if (!(raw >= -32768.0 && raw <= 32767.0)) return -1;
-    put_u16(p, (uint16_t)(int16_t)raw);
-    return 0;
-}
-
 int bench_sample(bench_t *b)
 {
-    replies_t out;
-    double ref, y, a, v;
-    int i, j, idx, limit = LIM_NONE;
-    mptsc_tables_t *t;
     if (b->state != ST_RUNNING) return b->state;
-    out.n = 0;
-    ref = b->k < bench_cfg.n_pre ? b->start : b->target;
-    y = b->hal->read_position(b->hal->ctx);
-    a = b->hal->read_current(b->hal->ctx);
-    /* tuning.sim.closed_loop.mptsc_decision (same steps, same order): the scheduled model's
-     * tables and target */
-    b->model = mptsc_schedule(ref - bench_cfg.x_op, b->xhat[0]);
-    t = &b->tables[b->model];
-    for (i = 0; i < BCFG_PC; ++i) b->x_f[i] = (ref - bench_cfg.x_op) * bench_cfg.eq1[b->model][i];
-    for (i = 0; i < BCFG_PM; ++i) b->z[i] = b->xhat[i];
-#if BCFG_INPUT_RATE
-    b->z[BCFG_PM] = b->u - bench_cfg.u_op;
-    if (BCFG_PO > BCFG_PM) {
-        b->z[BCFG_PM] += b->xhat[BCFG_PO - 1];
-#if BCFG_SHIFT_BOUNDS
-        /* bound_applied_input: the u bounds of u + d move with the disturbance estimate */
-        t->rx_min[BCFG_PM] = (real_t)(bench_cfg.u_min - bench_cfg.u_op + b->xhat[BCFG_PO - 1]);
-        t->rx_max[BCFG_PM] = (real_t)(bench_cfg.u_max - bench_cfg.u_op + b->xhat[BCFG_PO - 1]);
-#endif
+    if (experiment_sample(&b->exp) != EXP_RUNNING) {
+        replies_t out;
+        int i;
+        out.n = 0;
+        finish(b, &out);
+        for (i = 0; i < out.n; ++i) send(b, &out.f[i]);
     }
-#endif
-#if BCFG_ADAPTIVE
-    /* mptsc.adaptive_inputs.fill_adaptive_inputs: coarse grid + fine grid around v_prev */
-    {
-        const int n_coarse = (int)bench_cfg.pattern[0], last = n_coarse - 1, m = (BCFG_NU - n_coarse - 1) / 2;
-        const double step = bench_cfg.pattern[1], lo = bench_cfg.pattern[2], hi = bench_cfg.pattern[3];
-        const double ratio = bench_cfg.pattern[4], spacing = (hi - lo) / last;
-        for (i = 0; i < last; ++i) b->inputs[i] = i * spacing + lo;
-        b->inputs[last] = hi;
-        if (ratio == 0.0) {
-            for (i = 0; i < BCFG_NU - n_coarse; ++i) {
-                double c = b->v_prev + (i - m) * step;
-                b->inputs[n_coarse + i] = c < lo ? lo : (c > hi ? hi : c);
-            }
-        } else { /* geometric: v_prev, v_prev +- step ratio^(k-1), by repeated multiplication */
-            double d = step, c = b->v_prev;
-            b->inputs[n_coarse + m] = c < lo ? lo : (c > hi ? hi : c);
-            for (i = 1; i <= m; ++i) {
-                c = b->v_prev + d;
-                b->inputs[n_coarse + m + i] = c < lo ? lo : (c > hi ? hi : c);
-                c = b->v_prev - d;
-                b->inputs[n_coarse + m - i] = c < lo ? lo : (c > hi ? hi : c);
-                d = d * ratio;
-            }
-        }
-        for (i = 0; i < BCFG_NU; ++i) t->rinputs[i] = (real_t)b->inputs[i];
-    }
-#endif
-    for (i = 0; i < BCFG_PC; ++i) { b->rz[i] = (real_t)b->z[i]; b->rx_f[i] = (real_t)b->x_f[i]; }
-    idx = mptsc_select(t, b->rz, b->rx_f, &b->work);
-    v = b->inputs[idx];
-    b->v_prev = v;
-#if BCFG_INPUT_RATE
-    {
-        double un = b->u + v * bench_cfg.dt;
-        if (bench_cfg.u_min > un) un = bench_cfg.u_min;
-        if (un > bench_cfg.u_max) un = bench_cfg.u_max;
-        b->u = un;
-    }
-#else
-    b->u = v;
-#endif
-    j = b->k - bench_cfg.n_pre;
-    if (j >= 0) {
-        uint8_t *p = b->record + 8 * j;
-        if (store(p, ref, 0.005) | store(p + 2, y, 0.005) | store(p + 4, b->u, 0.005) | store(p + 6, a, 1e-4))
-            b->fault_pending = 1; /* must not clip silently: FAULT at the end of the run */
-        b->n_rec = j + 1;
-    }
-    if (!(fabs(y) <= bench_cfg.position_limit)) limit = LIM_POSITION;
-    else if (!(fabs(a) <= bench_cfg.current_limit)) limit = LIM_CURRENT;
-    if (limit != LIM_NONE) {
-        finish(b, OUT_LIMIT_ABORT, limit, &out);
-    } else {
-        b->hal->write_input(b->hal->ctx, b->u);
-        /* tuning.sim.closed_loop.observer_update (predictor form) */
-        {
-            double innovation = (y - bench_cfg.x_op) - b->xhat[0];
-            int m;
-            for (i = 0; i < BCFG_PO; ++i) {
-                double s = bench_cfg.obs_Gamma[i] * (b->u - bench_cfg.u_op) + bench_cfg.obs_L[i] * innovation;
-                for (m = 0; m < BCFG_PO; ++m) s += bench_cfg.obs_Phi[i][m] * b->xhat[m];
-                b->xnew[i] = s;
-            }
-            for (i = 0; i < BCFG_PO; ++i) b->xhat[i] = b->xnew[i];
-        }
-        b->k++;
-        if (!isfinite(b->xhat[0]) || !(fabs(b->xhat[0]) < 1e12)) {
-            /* a diverging loop counts as a position limit; its last sample is dropped */
-            if (j >= 0) b->n_rec = j;
-            finish(b, OUT_LIMIT_ABORT, LIM_POSITION, &out);
-        } else if (b->k >= b->n_total) {
-            finish(b, OUT_COMPLETE, LIM_NONE, &out);
-        }
-    }
-    for (i = 0; i < out.n; ++i) send(b, &out.f[i]);
     return b->state;
 }
 
