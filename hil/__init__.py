@@ -9,6 +9,49 @@
 * :mod:`hil.errors` - the package's exception tree.
 
 The closed-loop simulation that the emulator runs is :mod:`tuning.sim` (imported directly).
+
+Published (loaded lazily, so ``import hil`` loads neither python-can nor ray): :func:`run_campaign`
+(``mptsc bench tune``), :func:`make_evaluator` (a campaign's benches as a tuning evaluator),
+:class:`Campaign`, :class:`BenchClient`, :func:`open_bus` and :class:`HilError`. Each sub-package
+publishes its own names the same way (``from hil.protocol import BenchParams``).
 """
 
-__all__ = ["bench", "config", "errors", "host", "protocol"]
+from __future__ import annotations
+
+import importlib
+from typing import Any
+
+#: published name -> "module" (the same name there) or "module:name"
+_LAZY = {
+    "run_campaign": "hil.host.campaign",
+    "make_evaluator": "hil.host.campaign",
+    "Campaign": "hil.host.campaign",
+    "BenchClient": "hil.host.client",
+    "open_bus": "hil.protocol.bus",
+    "HilError": "hil.errors",
+}
+
+__all__ = [
+    "BenchClient",
+    "Campaign",
+    "HilError",
+    "make_evaluator",
+    "open_bus",
+    "run_campaign",
+    # sub-packages and modules
+    "bench", "config", "errors", "host", "protocol",
+]
+
+
+def __getattr__(name: str) -> Any:
+    target = _LAZY.get(name)
+    if target is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module, _, attr = target.partition(":")
+    value = getattr(importlib.import_module(module), attr or name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

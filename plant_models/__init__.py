@@ -8,9 +8,59 @@
   closed loop and its plausibility figures.
 * :mod:`plant_models.identification` - identified linear models: model files, recording, fitting.
 * :mod:`plant_models.errors` - the package's exceptions.
+
+Published (loaded lazily, so importing the package compiles no kernel):
+:func:`benchmark_plant` and :func:`euler_step_matrices` (the paper's plant, continuous and Euler-
+discretised), :func:`valve_param_vector` (a valve config as the kernels' parameter vector, indexed
+by the ``P_*`` constants such as :data:`P_SUBSTEPS`), :func:`valve_rhs_numpy` (the valve's NumPy
+right-hand side over its :data:`N_ODE` ODE states) and :class:`PlantModelError`.
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: published name -> "module" (the same name there) or "module:name"
+_LAZY = {
+    "benchmark_plant": "plant_models.linear_benchmark",
+    "euler_step_matrices": "plant_models.linear_benchmark",
+    "valve_param_vector": "plant_models.valve_params",
+    "N_ODE": "plant_models.valve_params",
+    "P_SUBSTEPS": "plant_models.valve_params",
+    "valve_rhs_numpy": "plant_models.valve_reference",
+    "PlantModelError": "plant_models.errors",
+}
+
 __all__ = [
+    "N_ODE",
+    "P_SUBSTEPS",
+    "PlantModelError",
+    "benchmark_plant",
+    "euler_step_matrices",
+    "valve_param_vector",
+    "valve_rhs_numpy",
+    # sub-packages and modules
     "errors", "identification", "linear_benchmark", "plausibility", "reference_pid", "valve", "valve_config",
     "valve_lanes", "valve_params", "valve_reference",
 ]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from plant_models.errors import PlantModelError
+    from plant_models.linear_benchmark import benchmark_plant, euler_step_matrices
+    from plant_models.valve_params import N_ODE, P_SUBSTEPS, valve_param_vector
+    from plant_models.valve_reference import valve_rhs_numpy
+
+
+def __getattr__(name: str) -> Any:
+    target = _LAZY.get(name)
+    if target is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module, _, attr = target.partition(":")
+    value = getattr(importlib.import_module(module), attr or name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

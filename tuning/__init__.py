@@ -7,13 +7,19 @@
 * :mod:`tuning.front` - inspecting results: run reader, selection, plots, verify, the HTML report,
   the float32 export check.
 * :mod:`tuning.paper` - the paper's linear benchmark study.
+* :mod:`tuning.benchmark` - the timing harness of ``mptsc benchmark`` (controller step times, the
+  OSQP MPC peer, tuning speed).
 * Root modules used by all of them: :mod:`tuning.errors`, :mod:`tuning.pareto` (front maths,
   knee), :mod:`tuning.params_file` (the parameter file).
 
 The Python API (loaded lazily, so ``import tuning`` stays light): :func:`tune` (what
 ``mptsc tune`` runs; returns a :class:`TuneResult`), :class:`Callback` (called after each chunk
-and generation, may stop the run), :func:`open_run` (the read-only run reader) and
-:func:`simulate` (what ``mptsc simulate`` runs; returns a :class:`SimulationResult`).
+and generation, may stop the run), :func:`open_run` (the read-only run reader),
+:func:`simulate` (what ``mptsc simulate`` runs; returns a :class:`SimulationResult`),
+:func:`run_paper` (``mptsc paper``; :func:`paper_figures`, :func:`paper_params_toml` write its
+figures and parameter file), :func:`read_params_file` (a parameter file of ``mptsc front pick``)
+and the exceptions of :mod:`tuning.errors`. Each sub-package publishes its own names the same way
+(``from tuning.search import load_config``).
 """
 
 from __future__ import annotations
@@ -21,6 +27,7 @@ from __future__ import annotations
 import importlib
 from typing import Any
 
+#: published name -> "module" (the same name there) or "module:name"
 _LAZY = {
     "tune": "tuning.search.api",
     "TuneResult": "tuning.search.api",
@@ -29,15 +36,46 @@ _LAZY = {
     "RunReader": "tuning.front.run_reader",
     "simulate": "tuning.search.simulate",
     "SimulationResult": "tuning.search.simulate",
+    "run_paper": "tuning.paper.study",
+    "PaperStudy": "tuning.paper.study",
+    "paper_params_toml": "tuning.paper.study:params_toml",
+    "paper_figures": "tuning.paper.figures:make_figures",
+    "read_params_file": "tuning.params_file",
+    "TuningError": "tuning.errors",
+    "InfrastructureError": "tuning.errors",
+    "RunDirError": "tuning.errors",
+    "ReplayMismatch": "tuning.errors",
 }
 
-__all__ = sorted(_LAZY) + ["errors", "front", "paper", "params_file", "pareto", "search", "sim"]
+# the names of _LAZY, then the sub-packages and root modules; a literal (tests/test_layers.py reads it)
+__all__ = [
+    "Callback",
+    "InfrastructureError",
+    "PaperStudy",
+    "ReplayMismatch",
+    "RunDirError",
+    "RunReader",
+    "SimulationResult",
+    "TuneResult",
+    "TuningError",
+    "open_run",
+    "paper_figures",
+    "paper_params_toml",
+    "read_params_file",
+    "run_paper",
+    "simulate",
+    "tune",
+    # sub-packages and root modules
+    "benchmark", "errors", "front", "paper", "params_file", "pareto", "search", "sim",
+]
+
 
 def __getattr__(name: str) -> Any:
-    module = _LAZY.get(name)
-    if module is None:
+    target = _LAZY.get(name)
+    if target is None:
         raise AttributeError(f"module 'tuning' has no attribute {name!r}")
-    value = getattr(importlib.import_module(module), name)
+    module, _, attr = target.partition(":")
+    value = getattr(importlib.import_module(module), attr or name)
     globals()[name] = value
     return value
 

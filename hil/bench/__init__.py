@@ -1,5 +1,58 @@
 """The bench side: the protocol state machine (:mod:`.endpoint`), the emulated valve bench
-(:mod:`.emulator`, :mod:`.linear_engine`) and ``mptsc bench serve`` (:mod:`.serve`).
+(:mod:`.emulator`, :mod:`.linear_engine`), ``mptsc bench serve``
+(:mod:`.serve`) and the C bench's compiled-in configuration (:mod:`.firmware_config`).
+
+Published (loaded lazily): :class:`BenchEndpoint`, :func:`make_engine` (the emulated bench of a
+tuning config), :func:`open_endpoint`, :func:`serve_endpoint` (``serve``: answer on the bus until
+stopped) and :func:`next_boot_counter`; :func:`load_bench_config` and
+:func:`write_bench_c_config` (``mptsc export --format bench-c``).
 """
 
-__all__ = ["emulator", "endpoint", "serve"]
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: published name -> "module" (the same name there) or "module:name"
+_LAZY = {
+    "BenchEndpoint": "hil.bench.endpoint",
+    "make_engine": "hil.bench.emulator",
+    "open_endpoint": "hil.bench.serve",
+    "serve_endpoint": "hil.bench.serve:serve",
+    "next_boot_counter": "hil.bench.serve",
+    "load_bench_config": "hil.bench.firmware_config",
+    "write_bench_c_config": "hil.bench.firmware_config",
+}
+
+__all__ = [
+    "BenchEndpoint",
+    "load_bench_config",
+    "make_engine",
+    "next_boot_counter",
+    "open_endpoint",
+    "serve_endpoint",
+    "write_bench_c_config",
+    # sub-modules
+    "emulator", "endpoint", "engine", "firmware_config", "linear_engine", "serve",
+]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from hil.bench.emulator import make_engine
+    from hil.bench.endpoint import BenchEndpoint
+    from hil.bench.firmware_config import load_bench_config, write_bench_c_config
+    from hil.bench.serve import next_boot_counter, open_endpoint
+    from hil.bench.serve import serve as serve_endpoint
+
+
+def __getattr__(name: str) -> Any:
+    target = _LAZY.get(name)
+    if target is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module, _, attr = target.partition(":")
+    value = getattr(importlib.import_module(module), attr or name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

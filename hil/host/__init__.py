@@ -1,8 +1,59 @@
 """The host side: the bench client, one verified experiment, a bench runner with recorded
-retries, pools of benches (threads, ray), the journal, the HIL evaluator, campaigns, frame logs
-and ``bench status``.
+retries, pools of benches (threads, ray), the journal, the HIL evaluator, campaigns, frame logs,
+``bench status`` and ``bench conformance``.
+
+Published (loaded lazily): :class:`BenchClient`; :func:`run_campaign`, :func:`make_evaluator` and
+:class:`Campaign`; :func:`scan` and :func:`format_table` (``bench status``);
+:func:`run_conformance` and :class:`RuleResult` (``bench conformance``).
 """
 
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: published name -> "module" (the same name there) or "module:name"
+_LAZY = {
+    "BenchClient": "hil.host.client",
+    "run_campaign": "hil.host.campaign",
+    "make_evaluator": "hil.host.campaign",
+    "Campaign": "hil.host.campaign",
+    "scan": "hil.host.status",
+    "format_table": "hil.host.status",
+    "run_conformance": "hil.host.conformance",
+    "RuleResult": "hil.host.conformance",
+}
+
 __all__ = [
-    "campaign", "can_log", "client", "evaluator", "experiment", "journal", "pool", "ray_pool", "runner", "status",
+    "BenchClient",
+    "Campaign",
+    "RuleResult",
+    "format_table",
+    "make_evaluator",
+    "run_campaign",
+    "run_conformance",
+    "scan",
+    # sub-modules
+    "campaign", "can_log", "client", "conformance", "evaluator", "experiment", "journal", "keepalive", "pool",
+    "ray_pool", "runner", "status",
 ]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from hil.host.campaign import Campaign, make_evaluator, run_campaign
+    from hil.host.client import BenchClient
+    from hil.host.conformance import RuleResult, run_conformance
+    from hil.host.status import format_table, scan
+
+
+def __getattr__(name: str) -> Any:
+    target = _LAZY.get(name)
+    if target is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module, _, attr = target.partition(":")
+    value = getattr(importlib.import_module(module), attr or name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

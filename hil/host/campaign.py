@@ -20,9 +20,7 @@ Run directory additions: ``experiments.sqlite`` (every attempt), ``experiments/*
 
 from __future__ import annotations
 
-import argparse
 import shutil
-import sys
 from collections.abc import Mapping
 from dataclasses import dataclass
 from pathlib import Path
@@ -41,12 +39,11 @@ from hil.host.journal import Journal
 from hil.host.pool import ThreadBenchPool
 from hil.host.ray_pool import RayBenchPool
 from hil.host.runner import BenchRunner, RetryPolicy
-from tuning.errors import InfrastructureError
 from tuning.search.config import TuneConfig
 from tuning.search.driver import run_tune
 from tuning.search.parallel import start_ray, stop_ray
 from tuning.search.run_dir import refuse_existing
-from tuning.search.summary import RunSummary, print_summary
+from tuning.search.summary import RunSummary
 from tuning.sim.sim_model import SimModel
 
 #: files and folders of a run directory that belong to hil (removed by --force)
@@ -127,7 +124,7 @@ def run_campaign(path: str | Path, out: str | Path | None = None, *, resume: boo
 
     Raises:
         ValueError: bad config / run directory; hil.errors.HilError: a bench failed pre-flight;
-        InfrastructureError: bench work failed beyond its retries (resume later).
+        tuning.errors.InfrastructureError: bench work failed beyond its retries (resume later).
     """
     camp = Campaign.load(path)
     tcfg, hil = camp.tuning, camp.hil
@@ -150,16 +147,3 @@ def run_campaign(path: str | Path, out: str | Path | None = None, *, resume: boo
             ev.close()
         if started:
             stop_ray(quiet=True)
-
-
-def run_campaign_cli(args: argparse.Namespace) -> int:
-    """``mptsc bench tune``: run_campaign with the parsed arguments; summary table."""
-    try:
-        summary = run_campaign(args.config, args.out, resume=args.resume, force=args.force, quiet=args.quiet,
-                               bus_overrides=getattr(args, "bus_overrides", None))
-    except InfrastructureError as exc:
-        print(f"error: {exc}\nthe campaign stopped; continue it with: mptsc bench tune {args.config} --resume"
-              + (f" --out {args.out}" if args.out else ""), file=sys.stderr)
-        return 3
-    print_summary([summary])
-    return 0

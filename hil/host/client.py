@@ -301,6 +301,17 @@ class BenchClient:
         """(state, last_error, boot_counter, session_owner) seen in two consecutive heartbeats."""
         return self._hb_confirmed
 
+    def ident_round_trip(self, timeout_s: float = 1.0) -> bool:
+        """Send one IDENT_REQUEST and pump until an IDENT answers it (or *timeout_s* passes);
+        returns whether one did. A round trip through both sides that changes no state (what
+        ``mptsc benchmark can`` times)."""
+        seen = len(self._idents)
+        self.send([self.codec.encode(Offset.IDENT_REQUEST, session_id=0, seq=0)])
+        deadline = self.clock() + timeout_s
+        while len(self._idents) == seen and self.clock() < deadline:
+            self.pump(0.05)
+        return len(self._idents) > seen
+
     def _confirmed_ident(self) -> tuple[int, int] | None:
         seen: dict[tuple[int, int], int] = {}
         for key in self._idents:

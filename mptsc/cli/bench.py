@@ -22,6 +22,7 @@ acceptance filters for the bench windows it serves (``status``: every window).
 from __future__ import annotations
 
 import argparse
+import sys
 
 #: the emulator's default config: a shipped config's name (:func:`mptsc.shipped_configs.resolve_config`)
 DEFAULT_EMULATOR_CONFIG = "bench_emulator"
@@ -100,7 +101,7 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run_serve(args: argparse.Namespace) -> int:
-    from hil.bench.serve import next_boot_counter, open_endpoint, serve
+    from hil.bench import next_boot_counter, open_endpoint, serve_endpoint
     from mptsc.shipped_configs import resolve_config
 
     args.config = str(resolve_config(args.config, what="--config"))
@@ -110,14 +111,14 @@ def run_serve(args: argparse.Namespace) -> int:
     bus, ep = open_endpoint(args.config, bus_overrides=_bus_overrides(args), base_id=args.base_id,
                             realtime=args.realtime, boot_counter=boot, plant=args.plant)
     try:
-        return serve(bus, ep, duration_s=args.duration)
+        return serve_endpoint(bus, ep, duration_s=args.duration)
     finally:
         bus.shutdown()
 
 
 def run_status(args: argparse.Namespace) -> int:
-    from hil.host.status import format_table, scan
-    from hil.protocol.bus import EVERY_WINDOW, open_bus
+    from hil.host import format_table, scan
+    from hil.protocol import EVERY_WINDOW, open_bus
 
     bus = open_bus(None, windows=EVERY_WINDOW, overrides=_bus_overrides(args))
     try:
@@ -129,8 +130,8 @@ def run_status(args: argparse.Namespace) -> int:
 
 
 def run_conformance(args: argparse.Namespace) -> int:
-    from hil.host.conformance import run_conformance as check
-    from hil.protocol.bus import open_bus
+    from hil.host import run_conformance as check
+    from hil.protocol import open_bus
 
     bus = open_bus(None, windows=[args.base_id], overrides=_bus_overrides(args))
     try:
@@ -143,7 +144,7 @@ def run_conformance(args: argparse.Namespace) -> int:
 
 
 def run_dbc(args: argparse.Namespace) -> int:
-    from hil.protocol.dbc_export import absolute_dbc_text, write_dbc
+    from hil.protocol import absolute_dbc_text, write_dbc
 
     if args.out:
         path = write_dbc(args.out, args.base_id)
@@ -154,9 +155,26 @@ def run_dbc(args: argparse.Namespace) -> int:
 
 
 def run_tune(args: argparse.Namespace) -> int:
-    from hil.host.campaign import run_campaign_cli
     from mptsc.shipped_configs import resolve_config
 
-    args.config = str(resolve_config(args.config))
-    args.bus_overrides = _bus_overrides(args)
-    return run_campaign_cli(args)
+    return campaign(str(resolve_config(args.config)), args.out, resume=args.resume, force=args.force,
+                    quiet=args.quiet, bus_overrides=_bus_overrides(args))
+
+
+def campaign(config: str, out: str | None, *, resume: bool, force: bool, quiet: bool,
+             bus_overrides: dict | None = None) -> int:
+    """A HIL campaign (``bench tune``, and ``tune`` of a config with a ``[hil]`` table) through
+    :func:`hil.run_campaign`; the summary table, or exit code 3 when it stopped on an
+    infrastructure fault (resumable)."""
+    from hil import run_campaign
+    from tuning import InfrastructureError
+    from tuning.search import print_summary
+
+    try:
+        summary = run_campaign(config, out, resume=resume, force=force, quiet=quiet, bus_overrides=bus_overrides)
+    except InfrastructureError as exc:
+        print(f"error: {exc}\nthe campaign stopped; continue it with: mptsc bench tune {config} --resume"
+              + (f" --out {out}" if out else ""), file=sys.stderr)
+        return 3
+    print_summary([summary])
+    return 0

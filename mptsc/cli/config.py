@@ -43,7 +43,7 @@ def run_list(args: argparse.Namespace) -> int:
 
 
 def run_show(args: argparse.Namespace) -> int:
-    from hil.config.files import resolved_config
+    from hil.config import resolved_config
     from mptsc.config_io import write_toml
     from mptsc.shipped_configs import resolve_config
 
@@ -55,7 +55,7 @@ def run_show(args: argparse.Namespace) -> int:
 def run_schema(args: argparse.Namespace) -> int:
     import json
 
-    from hil.config.files import json_schema
+    from hil.config import json_schema
 
     print(json.dumps(json_schema(args.kind), indent=2))
     return 0

@@ -4,7 +4,7 @@ Per scenario: the model's prediction error at each prediction point l along the 
 trace (the model run from the estimate with the applied inputs, and the controller's own held-
 input trajectory), the observer's state and disturbance errors against the simulated plant's
 true states, and the valve's static map (holding input vs position per pressure) against the
-model's (:mod:`tuning.front.diagnose`). Prints the figures and writes PNGs to ``--out``.
+model's (:func:`tuning.front.diagnose_config`). Prints the figures and writes PNGs to ``--out``.
 """
 
 from __future__ import annotations
@@ -32,25 +32,14 @@ def run(args: argparse.Namespace) -> int:
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")
     from mptsc.shipped_configs import resolve_config
-    from tuning.front.diagnose import diagnose, summary_lines
-    from tuning.search.config import load_config
-    from tuning.search.problem import TuningProblem, load_seed_params
+    from tuning.front import diagnose_config, diagnosis_lines
 
-    cfg = load_config(resolve_config(args.config))
-    problem = TuningProblem(cfg)
-    x = load_seed_params(args.params, problem)[0] if args.params else 0.5 * (problem.xl + problem.xu)
-    params = problem.decode(x)[0]
-    scenarios = []
-    if args.set in ("train", "all"):
-        scenarios += list(cfg.scenarios.train)
-    if args.set in ("validation", "all"):
-        scenarios += list(cfg.scenarios.validation)
-    diag = diagnose(cfg, params, scenarios)
+    params, diag = diagnose_config(resolve_config(args.config), args.params, args.set)
     print("params: " + ", ".join(f"{k} = {v:.6g}" for k, v in params.items()))
-    print("\n".join(summary_lines(diag)))
+    print("\n".join(diagnosis_lines(diag)))
     if not args.no_figures:
-        from tuning.front.diagnose_plots import write_figures
+        from tuning.front import diagnosis_figures
 
-        paths = write_figures(diag, Path(args.out))
+        paths = diagnosis_figures(diag, Path(args.out))
         print(f"wrote {len(paths)} figures to {args.out}")
     return 0

@@ -38,9 +38,9 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"PARAMS: --format {args.format} needs a parameter file")
     from mptsc.export import c_header, json_export, operation_counts
     from mptsc.shipped_configs import resolve_config
-    from tuning.front.export_check import check_export
-    from tuning.params_file import read_params_file
-    from tuning.search.config import load_config
+    from tuning import read_params_file
+    from tuning.front import check_export
+    from tuning.search import load_config
 
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", args.prefix):
         raise ValueError(f"--prefix: not a C identifier: {args.prefix!r}")
@@ -85,7 +85,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def run_bench_c(args: argparse.Namespace) -> int:
-    from hil.bench.firmware_config import write_bench_c_config
+    from hil.bench import write_bench_c_config
     from mptsc.shipped_configs import resolve_config
 
     if args.params:

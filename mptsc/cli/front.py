@@ -12,7 +12,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from tuning.front.run_reader import RunReader
+    from tuning.front import RunReader
 
 
 def add_subparser(subparsers: argparse._SubParsersAction) -> None:
@@ -82,13 +82,13 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def _reader(path: str) -> RunReader:
-    from tuning.front.run_reader import RunReader
+    from tuning.front import open_run
 
-    return RunReader(path)
+    return open_run(path)
 
 
 def _show(args: argparse.Namespace) -> int:
-    from tuning.front.inspect import front_view
+    from tuning.front import front_view
 
     view = front_view(_reader(args.run), args.sort)
     if args.json:
@@ -126,7 +126,7 @@ def _show(args: argparse.Namespace) -> int:
 
 
 def _pick(args: argparse.Namespace) -> int:
-    from tuning.front.inspect import params_toml, pick_index
+    from tuning.front import params_toml, pick_index
 
     reader = _reader(args.run)
     archive = reader.archive()
@@ -146,7 +146,7 @@ def _pick(args: argparse.Namespace) -> int:
 
 
 def _plot(args: argparse.Namespace) -> int:
-    from tuning.front.plots import plot_run
+    from tuning.front import plot_run
 
     reader = _reader(args.run)
     out = Path(args.out) if args.out else reader.path / "plots"
@@ -157,8 +157,7 @@ def _plot(args: argparse.Namespace) -> int:
 
 
 def _compare(args: argparse.Namespace) -> int:
-    from tuning.front.inspect import compare_runs
-    from tuning.front.plots import plot_comparison
+    from tuning.front import compare_runs, plot_comparison
 
     a, b = _reader(args.run_a), _reader(args.run_b)
     result = compare_runs(a, b)
@@ -184,7 +183,7 @@ def _compare(args: argparse.Namespace) -> int:
 
 
 def _unseen(args: argparse.Namespace) -> int:
-    from tuning.front.unseen import knee_on_steps, unseen_steps, unseen_table
+    from tuning.front import knee_on_steps, unseen_steps, unseen_table
 
     steps = unseen_steps(args.steps, args.seed)
     result = unseen_table(knee_on_steps(_reader(args.run_a), steps), knee_on_steps(_reader(args.run_b), steps))
@@ -201,27 +200,15 @@ def _unseen(args: argparse.Namespace) -> int:
 
 
 def _verify(args: argparse.Namespace) -> int:
-    from tuning.front.verify import ScenarioEvaluator, verify_candidate
-    from tuning.search.config import load_config
-    from tuning.search.evaluator import SimulationEvaluator
+    from tuning.front import ScenarioEvaluator, verify_run
 
-    reader = _reader(args.run)
-    archive = reader.archive()
-    index = archive.index_of(args.candidate_id)
-    cfg = load_config(reader.path / "config.toml")
-    params = {n: float(v) for n, v in zip(archive.var_names, archive.P[index], strict=True)}
-    evaluator: ScenarioEvaluator
+    evaluator: ScenarioEvaluator | None = None  # the simulator of the run's config
     if args.bench:
-        from hil.host.campaign import (
-            make_evaluator,  # the CLI is the one place that may import hil
-        )
+        from hil import make_evaluator  # the CLI is the one place that may import hil
         from mptsc.shipped_configs import resolve_config
 
         evaluator = make_evaluator(resolve_config(args.bench, what="--bench"))
-    else:
-        evaluator = SimulationEvaluator(cfg)
-    result = verify_candidate(evaluator, args.candidate_id, params, archive.F[index],
-                              list(cfg.scenarios.train), args.repeats)
+    result = verify_run(_reader(args.run), args.candidate_id, args.repeats, evaluator)
     if args.json:
         print(json.dumps({"id": result.candidate_id, "statuses": result.statuses, "table": result.table()}))
         return 0
@@ -234,7 +221,7 @@ def _verify(args: argparse.Namespace) -> int:
 
 
 def _report(args: argparse.Namespace) -> int:
-    from tuning.front.report import report_from_run
+    from tuning.front import report_from_run
 
     reader = _reader(args.run)
     out = Path(args.out) if args.out else reader.path / "report.html"
@@ -248,7 +235,7 @@ def _export(args: argparse.Namespace) -> int:
         import optuna  # noqa: F401 - imported only to see that the optional extra is there: only this command needs it
     except ImportError:
         raise ValueError("front export --optuna needs Optuna: pip install 'mptsc[optuna]'") from None
-    from tuning.front.optuna_export import export_optuna
+    from tuning.front import export_optuna
 
     study = export_optuna(_reader(args.run), args.optuna, args.study)
     print(f"study {study.study_name!r}: {len(study.trials)} trials, {len(study.best_trials)} on the Pareto front "

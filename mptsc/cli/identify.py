@@ -12,7 +12,7 @@ per sample by the remaining step |x_ref - x̂1| against ``--thresholds`` (% stro
 files are put together (``--models configs/valve_model_small.toml,configs/valve_model_large.toml
 --thresholds 40``, how configs/valve_models.toml was written).
 
-A thin wrapper over :mod:`plant_models.identification.fitting` (``record_identification_trace``,
+A thin wrapper over :mod:`plant_models.identification` (``record_identification_trace``,
 ``identify_from_trace``, ``save_linear_model``).
 """
 
@@ -51,8 +51,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    import plant_models.identification as ident
     from mptsc.shipped_configs import resolve_config
+    from plant_models.identification import identify_from_trace, record_identification_trace, save_linear_model
 
     if args.areas or args.models:
         return _run_set(args)
@@ -61,11 +61,10 @@ def run(args: argparse.Namespace) -> int:
         provenance = f"trace {args.trace}"
     else:
         valve = str(resolve_config(args.valve or DEFAULT_VALVE, what="--valve"))
-        trace = ident.record_identification_trace(valve, args.area, args.seed, pressure_bar=args.pressure_bar)
+        trace = record_identification_trace(valve, args.area, args.seed, pressure_bar=args.pressure_bar)
         provenance = f"simulated valve {valve}, area {args.area!r}, seed {args.seed}"
-    model, report = ident.identify_from_trace(trace, args.area, fit_fraction=args.fit_fraction,
-                                              provenance=provenance)
-    ident.save_linear_model(model, args.out, header=f"Identified by: mptsc identify ({provenance})")
+    model, report = identify_from_trace(trace, args.area, fit_fraction=args.fit_fraction, provenance=provenance)
+    save_linear_model(model, args.out, header=f"Identified by: mptsc identify ({provenance})")
     print(f"a2 = {model.a2:.6g}, a1 = {model.a1:.6g}, a0 = {model.a0:.6g}, b0 = {model.b0:.6g} "
           f"(DC gain {model.dc_gain:.4g}); held-out NRMSE {report['nrmse_holdout_percent']:.2f} %")
     print(f"wrote {args.out}")
@@ -76,15 +75,13 @@ def _run_set(args: argparse.Namespace) -> int:
     from pathlib import Path
 
     from mptsc.shipped_configs import resolve_config
-    from plant_models.identification.model_file import load_linear_model
-    from plant_models.identification.model_set import (
+    from plant_models.identification import (
         ModelSet,
         ScheduleConfig,
-        save_model_set,
-    )
-    from plant_models.identification.multi_area import (
         identify_model_set,
         identify_static_map,
+        load_linear_model,
+        save_model_set,
     )
 
     areas = [a for a in (args.areas or "").split(",") if a]

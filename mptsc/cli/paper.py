@@ -64,7 +64,7 @@ def run(args: argparse.Namespace) -> int:
     import time
 
     from mptsc.shipped_configs import resolve_config
-    from tuning.paper.study import params_toml, run_paper
+    from tuning import paper_params_toml, run_paper
 
     if args.replay is not None and args.write_params is not None:
         raise CliError("--write-params: only when tuning (not with --replay)")
@@ -75,9 +75,9 @@ def run(args: argparse.Namespace) -> int:
     study = run_paper(n_inputs, args.out, replay=args.replay, seed=args.seed, input_set=args.input_set)
     figures: list[str] = []
     if not args.no_figures:
-        from tuning.paper.figures import make_figures
+        from tuning import paper_figures
 
-        figures = make_figures(study, args.out)
+        figures = paper_figures(study, args.out)
     seconds = time.perf_counter() - start
     if args.write_params is not None:
         parts = ["python", "-m", "mptsc", "paper", "--seed", str(args.seed), "--out", args.out,
@@ -86,7 +86,7 @@ def run(args: argparse.Namespace) -> int:
             parts += ["--inputs", str(n)]
         command = shlex.join(parts + ["--write-params", args.write_params])
         with open(args.write_params, "w", encoding="utf-8") as handle:
-            handle.write(params_toml(study.records, command))
+            handle.write(paper_params_toml(study.records, command))
     if args.json:
         for rec in study.records:
             print(json.dumps(rec))

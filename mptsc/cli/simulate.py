@@ -38,7 +38,7 @@ def run(args: argparse.Namespace) -> int:
         os.environ.setdefault(var, "1")
     from mptsc.cli.tune import DEFAULT_CONFIG
     from mptsc.shipped_configs import resolve_config
-    from tuning.search.simulate import simulate
+    from tuning import simulate
 
     res = simulate(resolve_config(args.config or DEFAULT_CONFIG), args.params, out=args.out, which=args.set,
                    fmt=args.format)

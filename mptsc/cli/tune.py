@@ -19,7 +19,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from tuning.search.config import TuneConfig
+    from tuning.search import TuneConfig
 
 #: the default job: a shipped config's name (:func:`mptsc.shipped_configs.resolve_config`)
 DEFAULT_CONFIG = "valve_sim"
@@ -55,8 +55,7 @@ def plan_jobs(args: argparse.Namespace) -> list[tuple[TuneConfig, Path]]:
     from mptsc.config_io import parse_value
     from mptsc.errors import ConfigError
     from mptsc.shipped_configs import resolve_config
-    from tuning.search.config import load_config
-    from tuning.search.run_dir import refuse_existing
+    from tuning.search import load_config, refuse_existing
 
     paths = [resolve_config(c) for c in args.configs] or [resolve_config(DEFAULT_CONFIG)]
     fixed: dict[str, object] = {}
@@ -131,19 +130,16 @@ def _campaign_config(args: argparse.Namespace) -> str | None:
 def run(args: argparse.Namespace) -> int:
     import os
 
-    campaign = _campaign_config(args)
-    if campaign is not None:  # the same tuner, store and resume, candidates run on the benches
-        from hil.host.campaign import run_campaign_cli
+    campaign_config = _campaign_config(args)
+    if campaign_config is not None:  # the same tuner, store and resume, candidates run on the benches
+        from mptsc.cli.bench import campaign
 
-        return run_campaign_cli(argparse.Namespace(config=campaign, out=args.out, resume=args.resume,
-                                                   force=args.force, quiet=args.quiet))
+        return campaign(campaign_config, args.out, resume=args.resume, force=args.force, quiet=args.quiet)
 
     for var in ("OPENBLAS_NUM_THREADS", "OMP_NUM_THREADS", "MKL_NUM_THREADS"):
         os.environ.setdefault(var, "1")  # before numpy loads: tiny matrices, shared cores
-    from tuning.errors import InfrastructureError
-    from tuning.search.api import tune
-    from tuning.search.parallel import start_ray, stop_ray
-    from tuning.search.summary import print_summary
+    from tuning import InfrastructureError, tune
+    from tuning.search import print_summary, start_ray, stop_ray
 
     jobs = plan_jobs(args)
     ray_jobs = [cfg for cfg, _ in jobs if cfg.parallel.backend == "ray"]

@@ -1,25 +1,83 @@
-"""Identification of linear valve models: model files, recording experiments, fitting.
+"""Identification of linear valve models: model files, recording experiments, fitting, model sets.
 
-Import the piece you need; reading a model file (:mod:`.model_file`) loads no fitter.
+Published (loaded lazily: reading a model file loads no fitter): model files
+(:class:`LinearModelConfig`, :func:`load_linear_model`, :func:`save_linear_model`,
+:func:`simulate_linear_model`), recording (:data:`AREAS`, :class:`AreaSpec`,
+:func:`record_identification_trace`, :func:`load_trace`), fitting (:func:`identify_from_trace`,
+:func:`nrmse_percent`), model sets scheduled by the remaining step (:class:`ModelSet`,
+:class:`ScheduleConfig`, :func:`load_model_set`, :func:`save_model_set`,
+:func:`identify_model_set`, :func:`identify_static_map`) and :func:`generate_default_models`.
 """
 
-from plant_models.identification.defaults import generate_default_models
-from plant_models.identification.fitting import identify_from_trace, nrmse_percent
-from plant_models.identification.model_file import (
-    LinearModelConfig,
-    load_linear_model,
-    save_linear_model,
-    simulate_linear_model,
-)
-from plant_models.identification.recording import (
-    AREAS,
-    AreaSpec,
-    load_trace,
-    record_identification_trace,
-)
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: published name -> "module" (the same name there) or "module:name"
+_LAZY = {
+    "generate_default_models": "plant_models.identification.defaults",
+    "identify_from_trace": "plant_models.identification.fitting",
+    "nrmse_percent": "plant_models.identification.fitting",
+    "LinearModelConfig": "plant_models.identification.model_file",
+    "load_linear_model": "plant_models.identification.model_file",
+    "save_linear_model": "plant_models.identification.model_file",
+    "simulate_linear_model": "plant_models.identification.model_file",
+    "AREAS": "plant_models.identification.recording",
+    "AreaSpec": "plant_models.identification.recording",
+    "load_trace": "plant_models.identification.recording",
+    "record_identification_trace": "plant_models.identification.recording",
+    "ModelSet": "plant_models.identification.model_set",
+    "ScheduleConfig": "plant_models.identification.model_set",
+    "load_model_set": "plant_models.identification.model_set",
+    "save_model_set": "plant_models.identification.model_set",
+    "identify_model_set": "plant_models.identification.multi_area",
+    "identify_static_map": "plant_models.identification.multi_area",
+}
 
 __all__ = [
-    "AREAS", "AreaSpec", "LinearModelConfig", "generate_default_models", "identify_from_trace",
-    "load_linear_model", "load_trace", "nrmse_percent", "record_identification_trace",
-    "save_linear_model", "simulate_linear_model",
+    "AREAS",
+    "AreaSpec",
+    "LinearModelConfig",
+    "ModelSet",
+    "ScheduleConfig",
+    "generate_default_models",
+    "identify_from_trace",
+    "identify_model_set",
+    "identify_static_map",
+    "load_linear_model",
+    "load_model_set",
+    "load_trace",
+    "nrmse_percent",
+    "record_identification_trace",
+    "save_linear_model",
+    "save_model_set",
+    "simulate_linear_model",
 ]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from plant_models.identification.defaults import generate_default_models
+    from plant_models.identification.fitting import identify_from_trace, nrmse_percent
+    from plant_models.identification.model_file import (
+        LinearModelConfig,
+        load_linear_model,
+        save_linear_model,
+        simulate_linear_model,
+    )
+    from plant_models.identification.model_set import ModelSet, ScheduleConfig, load_model_set, save_model_set
+    from plant_models.identification.multi_area import identify_model_set, identify_static_map
+    from plant_models.identification.recording import AREAS, AreaSpec, load_trace, record_identification_trace
+
+
+def __getattr__(name: str) -> Any:
+    target = _LAZY.get(name)
+    if target is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module, _, attr = target.partition(":")
+    value = getattr(importlib.import_module(module), attr or name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

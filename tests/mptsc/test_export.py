@@ -17,8 +17,8 @@ from mptsc.export import (
     json_export,
     operation_counts,
 )
-from mptsc.timing import record_closed_loop
 from plant_models.linear_benchmark import benchmark_plant, euler_step_matrices
+from tuning.benchmark.timing import record_closed_loop
 
 
 def _paper_controller(**extra):

@@ -1,22 +1,19 @@
-"""The OSQP peers solve the constrained MPC QP: against an independent SLSQP solve (scipy)."""
+"""The MPC QP of mptsc.peer_mpc, without a solver: the problem is checked once, and the condensed and
+sparse formulations are the same QP (their unconstrained optima agree, and match the inputs that
+minimise the simulated cost). The OSQP peer that solves it is tested in
+tests/tuning/benchmark/test_osqp_peer.py."""
 
 from __future__ import annotations
 
 import numpy as np
 import pytest
-from scipy.optimize import minimize
 
+from mptsc.peer_mpc import MpcBounds, MpcProblem, MpcQp
 from plant_models.linear_benchmark import benchmark_plant, euler_step_matrices
 
-pytest.importorskip("osqp")
-
-from mptsc.peer_mpc import SLACK_LINEAR, SLACK_QUADRATIC, OsqpMpc
-
-X_MAX = np.array([np.inf, 0.6, 3.0, np.inf])
 Q = np.array([1.0, 0.0, 0.0, 0.0])
 R = 1e-6
-U_MAX = 1000.0
-TIGHT = {"eps_abs": 1e-9, "eps_rel": 1e-9, "max_iter": 200_000}
+BOUNDS = MpcBounds(-1000.0, 1000.0)
 
 
 def _plant() -> tuple[np.ndarray, np.ndarray]:
@@ -24,165 +21,58 @@ def _plant() -> tuple[np.ndarray, np.ndarray]:
     return euler_step_matrices(A, B, 0.01)
 
 
-def _response(F, G, x0, N):
-    """Free response (N, 4) and input-to-state map (N, 4, N) by simulating unit inputs."""
-    free = np.zeros((N, 4))
-    x = x0.copy()
-    for k in range(N):
-        x = F @ x
-        free[k] = x
-    M = np.zeros((N, 4, N))
-    for j in range(N):
-        x = np.zeros(4)
-        for k in range(N):
-            x = F @ x + (G if k == j else 0.0)
-            M[k, :, j] = x
-    return free, M
+def _unconstrained_inputs(qp: MpcQp, x0: np.ndarray, x_f: np.ndarray) -> np.ndarray:
+    """The QP's optimum without the input bounds: with the dynamics rows (sparse) as equalities."""
+    P, _, A, _, _ = qp.qp_data()
+    q, lo, hi = qp.update(x0, x_f)
+    eq = np.flatnonzero(lo == hi)
+    n, m = P.shape[0], eq.size
+    kkt = np.block([[P, A[eq].T], [A[eq], np.zeros((m, m))]])
+    sol = np.linalg.solve(kkt, np.concatenate([-q, lo[eq]]))
+    return qp.inputs(sol[:n])
 
 
-def _objective(F, G, x0, x_f, u, slacks=None):
-    x = x0.copy()
-    cost = 0.0
-    for k in range(u.size):
-        x = F @ x + G * u[k]
-        cost += float(np.sum(Q * (x - x_f) ** 2) + R * u[k] ** 2)
-    if slacks is not None:
-        cost += SLACK_LINEAR * float(np.sum(slacks)) + SLACK_QUADRATIC * float(np.sum(slacks**2))
+def _cost(F, G, x0, x_f, u):
+    x, cost = x0.copy(), 0.0
+    for uk in u:
+        x = F @ x + G * uk
+        cost += float(np.sum(Q * (x - x_f) ** 2) + R * uk**2)
     return cost
 
 
-def _states(F, G, x0, u):
-    out = []
-    x = x0.copy()
-    for uk in u:
-        x = F @ x + G * uk
-        out.append(x)
-    return np.array(out)
-
-
-def _reference(F, G, x0, x_f, N, constraints):
-    """SLSQP on v = u / U_MAX (and the slacks of x2, x3), states from the simulated maps; the
-    soft problem starts from the hard problem's solution."""
-    free, M = _response(F, G, x0, N)
-    soft = constraints == "state_soft"
-    ns = 2 * N if soft else 0
-    n = N + ns
-    # cost = Σ_k q (free_k0 + M_k0 · u − x_f0)² + R |u|², u = U_MAX v
-    a = M[:, 0, :] * U_MAX
-    b = free[:, 0] - x_f[0]
-
-    def fun(z):
-        v, s = z[:N], z[N:]
-        e = b + a @ v
-        return (e @ e + R * U_MAX**2 * v @ v + SLACK_LINEAR * s.sum()
-                + SLACK_QUADRATIC * s @ s)
-
-    def jac(z):
-        v, s = z[:N], z[N:]
-        e = b + a @ v
-        return np.concatenate([2 * a.T @ e + 2 * R * U_MAX**2 * v,
-                               SLACK_LINEAR + 2 * SLACK_QUADRATIC * s])
-
-    cons = []
-    if constraints != "input":
-        rows = []
-        for i, bound in ((1, 0.6), (2, 3.0)):
-            Mi = M[:, i, :] * U_MAX
-            for sign in (1.0, -1.0):
-                # bound − sign (free + Mi v) + s >= 0
-                S = np.zeros((N, ns))
-                if soft:
-                    S[:, (i - 1) :: 2] = np.eye(N)
-                rows.append((np.hstack([-sign * Mi, S]), bound - sign * free[:, i]))
-        Aineq = np.vstack([r[0] for r in rows])
-        bineq = np.concatenate([r[1] for r in rows])
-        cons.append({"type": "ineq", "fun": lambda z: Aineq @ z + bineq, "jac": lambda z: Aineq})
-    bounds = [(-1.0, 1.0)] * N + [(0.0, None)] * ns
-    start = np.zeros(n)
-    if soft:
-        start[:N] = _reference(F, G, x0, x_f, N, "state_hard")[0] / U_MAX
-    res = minimize(fun, start, jac=jac, bounds=bounds, constraints=cons, method="SLSQP",
-                   options={"ftol": 1e-12, "maxiter": 2000})
-    # status 8 (no descent direction in the line search) is SLSQP at its precision: accepted
-    # when the point is feasible
-    assert res.status in (0, 8), res.message
-    for c in cons:
-        assert np.all(c["fun"](res.x) >= -1e-8)
-    return res.x[:N] * U_MAX, res.x[N:]
-
-
-CASES = [  # (x0, N): the x3 bound is active from rest; x2 close to its bound
-    (np.zeros(4), 30),
-    (np.array([0.0, 0.4, 1.5, 0.0]), 20),
-]
-
-
-@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
-@pytest.mark.parametrize("constraints", ["input", "state_hard", "state_soft"])
-@pytest.mark.parametrize("case", range(len(CASES)))
-def test_peer_matches_reference_qp(formulation, constraints, case):
-    x0, N = CASES[case]
-    if (formulation, constraints, case) == ("sparse", "state_soft", 1):
-        pytest.skip("OSQP does not reach 1e-9 on this degenerate case in 200k iterations")
+def test_condensed_and_sparse_are_the_same_qp():
     F, G = _plant()
-    x_f = np.array([1.0, 0.0, 0.0, 0.0])
-    mpc = OsqpMpc(F, G, N, Q, R, -U_MAX, U_MAX, x_min=-X_MAX, x_max=X_MAX,
-                  formulation=formulation, constraints=constraints, settings=TIGHT)
-    sol = mpc.solve(x0, x_f)
-    assert mpc.failures == 0, mpc.last_status
-    u = mpc.inputs(sol)
-    u_ref, s_ref = _reference(F, G, x0, x_f, N, constraints)
-    soft = constraints == "state_soft"
-    slacks = mpc.slacks(sol).ravel() if soft else None
-    j = _objective(F, G, x0, x_f, u, slacks)
-    j_ref = _objective(F, G, x0, x_f, u_ref, s_ref if soft else None)
-    assert j == pytest.approx(j_ref, rel=1e-5, abs=1e-9)
-    assert np.all(np.abs(u) <= U_MAX * (1 + 1e-6))
-    xs = _states(F, G, x0, u)
-    if constraints == "state_hard":
-        assert np.all(np.abs(xs[:, 1:3]) <= X_MAX[1:3] + 1e-6)
-    if constraints == "input":  # these cases do violate the box without it
-        assert np.any(np.abs(xs[:, 1:3]) > X_MAX[1:3] + 1e-3)
-    if soft:
-        excess = np.maximum(np.abs(xs[:, 1:3]) - X_MAX[1:3], 0.0)
-        assert np.all(mpc.slacks(sol) >= excess - 1e-6)
+    x0, x_f = np.array([0.0, 0.1, 0.2, 0.0]), np.array([1.0, 0.0, 0.0, 0.0])
+    u = {f: _unconstrained_inputs(MpcQp(MpcProblem(F, G, 12, Q, R, BOUNDS, formulation=f)), x0, x_f)
+         for f in ("condensed", "sparse")}
+    np.testing.assert_allclose(u["sparse"], u["condensed"], rtol=1e-7, atol=1e-6)
+    best = _cost(F, G, x0, x_f, u["condensed"])
+    for k in range(u["condensed"].size):  # a first-order optimum of the simulated cost
+        for du in (-1e-3, 1e-3):
+            moved = u["condensed"].copy()
+            moved[k] += du
+            assert _cost(F, G, x0, x_f, moved) >= best - 1e-12
 
 
-@pytest.mark.parametrize("formulation", ["condensed", "sparse"])
-def test_default_settings_hold_the_box_within_osqp_tolerance(formulation):
+def test_the_soft_box_adds_one_slack_per_bounded_state_and_step():
     F, G = _plant()
-    x0, N = CASES[0]
-    x_f = np.array([1.0, 0.0, 0.0, 0.0])
-    mpc = OsqpMpc(F, G, N, Q, R, -U_MAX, U_MAX, x_min=-X_MAX, x_max=X_MAX,
-                  formulation=formulation, constraints="state_hard")
-    u = mpc.inputs(mpc.solve(x0, x_f))
-    assert mpc.failures == 0
-    xs = _states(F, G, x0, u)
-    assert np.all(np.abs(xs[:, 1:3]) <= X_MAX[1:3] + 1e-2)
-    u_ref, _ = _reference(F, G, x0, x_f, N, "state_hard")
-    assert _objective(F, G, x0, x_f, u) == pytest.approx(
-        _objective(F, G, x0, x_f, u_ref), rel=1e-2)
+    x_max = np.array([np.inf, 0.6, 3.0, np.inf])
+    for formulation in ("condensed", "sparse"):
+        qp = MpcQp(MpcProblem(F, G, 7, Q, R, MpcBounds(-1000.0, 1000.0, -x_max, x_max),
+                              formulation=formulation, constraints="state_soft"))
+        hard = MpcQp(MpcProblem(F, G, 7, Q, R, MpcBounds(-1000.0, 1000.0, -x_max, x_max),
+                                formulation=formulation, constraints="state_hard"))
+        assert qp.n_variables == hard.n_variables + 7 * 2
+        assert qp.slacks(np.zeros(qp.n_variables)).shape == (7, 2)
+        assert qp.first_input(np.full(qp.n_variables, 2.0)) == 1000.0  # clipped to u_max
 
 
-def test_hard_box_infeasible_counts_a_failure_soft_box_solves():
-    F, G = _plant()
-    x0 = np.array([0.0, 0.55, 2.9, 5.0])  # x2 overshoots 0.6 whatever the input
-    x_f = np.array([1.0, 0.0, 0.0, 0.0])
-    hard = OsqpMpc(F, G, 10, Q, R, -U_MAX, U_MAX, x_min=-X_MAX, x_max=X_MAX,
-                   constraints="state_hard")
-    hard.step(x0, x_f)
-    assert hard.failures == 1
-    soft = OsqpMpc(F, G, 10, Q, R, -U_MAX, U_MAX, x_min=-X_MAX, x_max=X_MAX,
-                   constraints="state_soft")
-    u0 = soft.step(x0, x_f)
-    assert soft.failures == 0 and u0 == pytest.approx(-U_MAX, rel=1e-2)
-
-
-@pytest.mark.parametrize("kwargs", [{"formulation": "dense"}, {"constraints": "box"},
-                                    {"horizon": 0}])
+@pytest.mark.parametrize("kwargs", [{"formulation": "dense"}, {"constraints": "box"}, {"horizon": 0},
+                                    {"r": 0.0}, {"bounds": MpcBounds(1.0, -1.0)},
+                                    {"bounds": MpcBounds(-1.0, 1.0, [1.0] * 4, [0.0] * 4)},
+                                    {"phi": np.zeros((4, 3))}, {"gamma": np.zeros(3)}])
 def test_rejects_bad_arguments(kwargs):
     F, G = _plant()
-    args = {"horizon": 5, **kwargs}
-    horizon = args.pop("horizon")
+    args = {"phi": F, "gamma": G, "horizon": 5, "Q": Q, "r": R, "bounds": BOUNDS, **kwargs}
     with pytest.raises(ValueError):
-        OsqpMpc(F, G, horizon, Q, R, -U_MAX, U_MAX, **args)
+        MpcProblem(**args)

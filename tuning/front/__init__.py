@@ -1,6 +1,100 @@
 """Inspecting a run's results (``mptsc front ...``): the read-only run reader (:mod:`.run_reader`),
-table / pick / compare (:mod:`.inspect`), plots, verification re-runs, the offline HTML report and
-the float32 export check.
+table / pick / compare (:mod:`.inspect`), plots, verification re-runs, the offline HTML report,
+the float32 export check and the diagnosis of prediction and estimation (:mod:`.diagnose`).
+
+Published (loaded lazily): :func:`open_run` / :class:`RunReader`; :func:`front_view`,
+:func:`pick_index`, :func:`params_toml`, :func:`compare_runs`; :func:`plot_run`,
+:func:`plot_comparison`; :func:`unseen_steps`, :func:`knee_on_steps`, :func:`unseen_table`;
+:func:`verify_run` (:func:`verify_candidate` with an evaluator of one's own,
+:class:`ScenarioEvaluator`); :func:`report_from_run`; :func:`export_optuna`; :func:`check_export`;
+:func:`diagnose_config` (:func:`diagnosis_lines` prints, :func:`diagnosis_figures` draws it).
 """
 
-__all__ = ["export_check", "inspect", "plots", "report", "run_reader", "verify"]
+from __future__ import annotations
+
+import importlib
+from typing import TYPE_CHECKING, Any
+
+#: published name -> "module" (the same name there) or "module:name"
+_LAZY = {
+    "RunReader": "tuning.front.run_reader",
+    "open_run": "tuning.front.run_reader",
+    "front_view": "tuning.front.inspect",
+    "pick_index": "tuning.front.inspect",
+    "params_toml": "tuning.front.inspect",
+    "compare_runs": "tuning.front.inspect",
+    "plot_run": "tuning.front.plots",
+    "plot_comparison": "tuning.front.plots",
+    "unseen_steps": "tuning.front.unseen",
+    "knee_on_steps": "tuning.front.unseen",
+    "unseen_table": "tuning.front.unseen",
+    "ScenarioEvaluator": "tuning.front.verify",
+    "Verification": "tuning.front.verify",
+    "verify_candidate": "tuning.front.verify",
+    "verify_run": "tuning.front.verify",
+    "report_from_run": "tuning.front.report",
+    "export_optuna": "tuning.front.optuna_export",
+    "check_export": "tuning.front.export_check",
+    "ExportCheck": "tuning.front.export_check",
+    "Diagnosis": "tuning.front.diagnose",
+    "diagnose_config": "tuning.front.diagnose_job",
+    "diagnosis_lines": "tuning.front.diagnose:summary_lines",
+    "diagnosis_figures": "tuning.front.diagnose_plots:write_figures",
+}
+
+__all__ = [
+    "Diagnosis",
+    "ExportCheck",
+    "RunReader",
+    "ScenarioEvaluator",
+    "Verification",
+    "check_export",
+    "compare_runs",
+    "diagnose_config",
+    "diagnosis_figures",
+    "diagnosis_lines",
+    "export_optuna",
+    "front_view",
+    "knee_on_steps",
+    "open_run",
+    "params_toml",
+    "pick_index",
+    "plot_comparison",
+    "plot_run",
+    "report_from_run",
+    "unseen_steps",
+    "unseen_table",
+    "verify_candidate",
+    "verify_run",
+    # sub-modules
+    "diagnose", "diagnose_job", "diagnose_plots", "export_check", "inspect", "optuna_export", "plots", "report",
+    "run_reader", "unseen", "verify",
+]
+
+if TYPE_CHECKING:  # pragma: no cover
+    from tuning.front.diagnose import Diagnosis
+    from tuning.front.diagnose import summary_lines as diagnosis_lines
+    from tuning.front.diagnose_job import diagnose_config
+    from tuning.front.diagnose_plots import write_figures as diagnosis_figures
+    from tuning.front.export_check import ExportCheck, check_export
+    from tuning.front.inspect import compare_runs, front_view, params_toml, pick_index
+    from tuning.front.optuna_export import export_optuna
+    from tuning.front.plots import plot_comparison, plot_run
+    from tuning.front.report import report_from_run
+    from tuning.front.run_reader import RunReader, open_run
+    from tuning.front.unseen import knee_on_steps, unseen_steps, unseen_table
+    from tuning.front.verify import ScenarioEvaluator, Verification, verify_candidate, verify_run
+
+
+def __getattr__(name: str) -> Any:
+    target = _LAZY.get(name)
+    if target is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    module, _, attr = target.partition(":")
+    value = getattr(importlib.import_module(module), attr or name)
+    globals()[name] = value
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted(set(globals()) | set(__all__))

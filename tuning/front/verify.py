@@ -4,11 +4,14 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from pathlib import Path
 from typing import Protocol
 
 import numpy as np
 
-from tuning.search.evaluator import Candidate, EvaluationResult
+from tuning.front.run_reader import RunReader
+from tuning.search.config import load_config
+from tuning.search.evaluator import Candidate, EvaluationResult, SimulationEvaluator
 from tuning.sim.config import Scenario
 from tuning.sim.metrics import OBJECTIVE_NAMES
 
@@ -49,3 +52,19 @@ def verify_candidate(evaluator: ScenarioEvaluator, candidate_id: str, params: di
     result = evaluator.evaluate(runs, scenarios)
     return Verification(candidate_id, np.asarray(result.F, float),
                         [getattr(s, "value", str(s)) for s in result.statuses], np.asarray(tuned, float))
+
+
+def verify_run(run: str | Path | RunReader, candidate_id: str, repeats: int,
+               evaluator: ScenarioEvaluator | None = None) -> Verification:
+    """``mptsc front verify``: re-run the candidate *candidate_id* of the run directory *run*
+    *repeats* times on its config's training scenarios, with *evaluator* (default: the
+    simulator of the run's ``config.toml``; a HIL campaign's :func:`hil.host.make_evaluator`
+    re-runs it on benches)."""
+    reader = run if isinstance(run, RunReader) else RunReader(run)
+    archive = reader.archive()
+    index = archive.index_of(candidate_id)
+    cfg = load_config(reader.path / "config.toml")
+    params = {n: float(v) for n, v in zip(archive.var_names, archive.P[index], strict=True)}
+    if evaluator is None:
+        evaluator = SimulationEvaluator(cfg)
+    return verify_candidate(evaluator, candidate_id, params, archive.F[index], list(cfg.scenarios.train), repeats)

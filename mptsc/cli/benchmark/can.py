@@ -35,16 +35,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    from hil.bench.emulator import make_engine
-    from hil.bench.endpoint import BenchEndpoint
-    from hil.config.ident import BenchSettings, ident_config_hash
-    from hil.host.client import BenchClient
-    from hil.protocol.bus import open_bus
-    from hil.protocol.codec import Offset
-    from hil.protocol.params import BenchParams
+    from hil.bench import BenchEndpoint, make_engine
+    from hil.config import BenchSettings, ident_config_hash
+    from hil.host import BenchClient
+    from hil.protocol import BenchParams, open_bus
     from mptsc.cli.tune import DEFAULT_CONFIG
     from mptsc.shipped_configs import resolve_config
-    from tuning.search.config import load_config
+    from tuning.search import load_config
 
     default_config = resolve_config(DEFAULT_CONFIG)
     if args.duration_ms <= 0 or args.duration_ms > 4900:
@@ -69,11 +66,7 @@ def run(args: argparse.Namespace) -> int:
             # command round trips (IDENT_REQUEST -> IDENT), nothing else on the bus
             t0 = time.perf_counter()
             for _ in range(args.pings):
-                n0 = len(cl._idents)
-                cl.send([cl.codec.encode(Offset.IDENT_REQUEST, session_id=0, seq=0)])
-                t_end = time.perf_counter() + 1.0
-                while len(cl._idents) == n0 and time.perf_counter() < t_end:
-                    cl.pump(0.05)
+                cl.ident_round_trip(1.0)
             rtt = (time.perf_counter() - t0) / args.pings
             cl.take()
             bp = BenchParams(3.0, 1e-5, 20.0, 0.8, 0.002, 0)

@@ -15,8 +15,8 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 if TYPE_CHECKING:
-    from hil.config.emulator import EmulatorConfig
-    from tuning.search.config import TuneConfig
+    from hil.config import EmulatorConfig
+    from tuning.search import TuneConfig
 
 #: the C bench's sources: hil/firmware of a source checkout (not part of a wheel)
 FIRMWARE = Path(__file__).resolve().parents[3] / "hil" / "firmware"
@@ -60,12 +60,11 @@ def run(args: argparse.Namespace) -> int:
     import numpy as np
     from numba import njit
 
-    from hil.bench.firmware_config import load_bench_config
-    from hil.protocol.params import BenchParams
+    from hil.bench import load_bench_config
+    from hil.protocol import BenchParams
     from mptsc.kernel import make_workspace, select_index
     from mptsc.shipped_configs import resolve_config
-    from tuning.sim.closed_loop import candidate_tables
-    from tuning.sim.sim_model import SimModel
+    from tuning.sim import SimModel, candidate_tables
 
     _require_sources()
     args.config = str(resolve_config(args.config, what="--config").resolve())  # make runs in hil/firmware
@@ -113,7 +112,7 @@ def run(args: argparse.Namespace) -> int:
 
 
 def _upload(args: argparse.Namespace, ecfg: EmulatorConfig, tcfg: TuneConfig) -> None:
-    from hil.protocol.bus import open_bus
+    from hil.protocol import open_bus
 
     bus_config = {"interface": "socketcan", "channel": args.channel}
     try:
@@ -121,9 +120,9 @@ def _upload(args: argparse.Namespace, ecfg: EmulatorConfig, tcfg: TuneConfig) ->
     except Exception as exc:  # noqa: BLE001 - no vcan: the figure is skipped
         print(f"upload throughput on {args.channel}: skipped (no SocketCAN: {type(exc).__name__}: {exc})")
         return
-    from hil.config.ident import ident_config_hash
-    from hil.host.client import BenchClient
-    from hil.protocol.params import BenchParams
+    from hil.config import ident_config_hash
+    from hil.host import BenchClient
+    from hil.protocol import BenchParams
 
     exe = _build("benchmark-vcan", "float", "all", args.config) / "mptsc-bench-c"
     proc = subprocess.Popen([str(exe), "--channel", args.channel], stdout=subprocess.PIPE, text=True)

@@ -33,9 +33,8 @@ if TYPE_CHECKING:
 
     import numpy as np
 
-    from tuning.search.config import TuneConfig
-    from tuning.search.evaluator import Candidate, SimulationEvaluator
-    from tuning.sim.closed_loop import LoopSetup
+    from tuning.search import Candidate, SimulationEvaluator, TuneConfig
+    from tuning.sim import LoopSetup
 
 
 class _Variant(Protocol):
@@ -60,8 +59,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 def _compiled_timers(cfg: TuneConfig) -> tuple[Callable[[int], float], Callable[[int], float], int, LoopSetup]:
     """(one-candidate timer, ten-candidate timer, samples per evaluation) of *cfg*'s compiled
     loop at the midpoint of its decision ranges; each timer returns seconds per evaluation."""
-    from tuning.search.evaluator import Candidate, SimulationEvaluator
-    from tuning.search.problem import TuningProblem
+    from tuning.search import Candidate, SimulationEvaluator, TuningProblem
 
     problem = TuningProblem(cfg)
     params = problem.decode(0.5 * (problem.xl + problem.xu))[0]
@@ -96,11 +94,9 @@ def run(args: argparse.Namespace) -> int:
     from mptsc.cli.tune import DEFAULT_CONFIG
     from mptsc.controller import TrajectorySetController
     from mptsc.shipped_configs import resolve_config
-    from plant_models.valve_params import N_ODE, P_SUBSTEPS
-    from plant_models.valve_reference import valve_rhs_numpy
-    from tuning.search.config import load_config
-    from tuning.search.evaluator import Candidate, SimulationEvaluator
-    from tuning.search.problem import TuningProblem
+    from plant_models import N_ODE, P_SUBSTEPS, valve_rhs_numpy
+    from tuning.search import Candidate, SimulationEvaluator, TuningProblem, load_config
+    from tuning.sim import Perturbation
 
     cfg = load_config(resolve_config(args.config or DEFAULT_CONFIG, what="--config"))
     if cfg.plant.kind != "valve" or cfg.controller.kind != "mptsc":
@@ -130,7 +126,7 @@ def run(args: argparse.Namespace) -> int:
     # ---- shared pieces of the Python versions
     setup = ev.setup
     sc = scen[0]
-    plant_params = ev.plant.params(sc, __import__("tuning.sim.scenarios", fromlist=["Perturbation"]).Perturbation())
+    plant_params = ev.plant.params(sc, Perturbation())
     state0 = ev.plant.initial_state(plant_params, sc.start, 1)
     u0 = ev.plant.start_input(state0, sc.start, 0.0)
     q = setup.q_diag.copy()

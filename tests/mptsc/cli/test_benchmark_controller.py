@@ -9,7 +9,7 @@ import pytest
 pytest.importorskip("osqp")
 
 from mptsc.cli import main
-from mptsc.cli.benchmark.controller import PEER_CONSTRAINTS, PEER_FORMULATIONS
+from tuning.benchmark.controller import PEER_CONSTRAINTS, PEER_FORMULATIONS
 
 
 @pytest.mark.slow

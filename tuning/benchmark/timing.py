@@ -1,5 +1,7 @@
-"""Timing helpers for the controller benchmark: compiled-loop and Python-call step times, and
-per-step time distributions (median, p99, max) of MPTSC and of the OSQP peers."""
+"""Timing helpers of ``mptsc benchmark controller`` (:mod:`tuning.benchmark.controller`): compiled-
+loop and Python-call step times, and per-step time distributions (median, p99, max) of MPTSC and of
+the OSQP peers; :func:`record_closed_loop` also gives tests a closed-loop state sequence. The
+compiled helpers carry type annotations for mypy only (numba ignores them)."""
 
 from __future__ import annotations
 
@@ -11,11 +13,12 @@ import numpy as np
 from numba import njit
 
 from mptsc.controller import TrajectorySetController
-from mptsc.kernel import make_workspace, select_index
+from mptsc.kernel import ControllerTables, Workspace, make_workspace, select_index
 
 
 @njit(cache=True)
-def _closed_loop(tables, work, F, G, x0, targets, states, inputs_out):  # pragma: no cover
+def _closed_loop(tables: ControllerTables, work: Workspace, F: np.ndarray, G: np.ndarray, x0: np.ndarray,
+                 targets: np.ndarray, states: np.ndarray, inputs_out: np.ndarray) -> None:  # pragma: no cover
     x = x0.copy()
     for k in range(targets.shape[0]):
         states[k] = x
@@ -25,7 +28,8 @@ def _closed_loop(tables, work, F, G, x0, targets, states, inputs_out):  # pragma
 
 
 @njit(cache=True)
-def _replay(tables, work, states, targets, repeats):  # pragma: no cover
+def _replay(tables: ControllerTables, work: Workspace, states: np.ndarray, targets: np.ndarray,
+            repeats: int) -> int:  # pragma: no cover
     checksum = 0
     for _ in range(repeats):
         for k in range(states.shape[0]):
@@ -94,7 +98,8 @@ _clock_gettime.restype = ctypes.c_int
 
 
 @njit(cache=False)
-def _timed_replay(tables, work, states, targets, passes, out_ns, clock):  # pragma: no cover
+def _timed_replay(tables: ControllerTables, work: Workspace, states: np.ndarray, targets: np.ndarray, passes: int,
+                  out_ns: np.ndarray, clock: np.ndarray) -> int:  # pragma: no cover
     """Replay (states, targets) ``passes`` times, writing each step's ns into out_ns (passes n,);
     the first n entries of pass 0 are kept too (cold caches count)."""
     n = states.shape[0]
@@ -110,7 +115,7 @@ def _timed_replay(tables, work, states, targets, passes, out_ns, clock):  # prag
 
 
 @njit(cache=False)
-def _timer_overhead(passes, out_ns, clock):  # pragma: no cover
+def _timer_overhead(passes: int, out_ns: np.ndarray, clock: np.ndarray) -> None:  # pragma: no cover
     for r in range(passes):
         _clock_gettime(_CLOCK_MONOTONIC, clock.ctypes.data)
         t0 = clock[0] * 1_000_000_000 + clock[1]
