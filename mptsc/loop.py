@@ -119,16 +119,22 @@ def schedule_index(thresholds, ref_dev, x1_dev):  # pragma: no cover - compiled
     return m
 
 
-@njit(cache=True, inline="always")
-def target_entry(const, m, ref, i):  # pragma: no cover - compiled
-    """Entry i of the target x_f of local model m for the reference *ref* [% stroke]."""
-    return (ref - const.x_op) * const.target[m, i]
+# The per-sample pieces take scalars (and the loop's arrays), not the constants tuple: a hot
+# loop hoists the tuple's array fields once, as each access of one counts a reference that
+# numba's pruning does not always remove (measured: 3x the reference counting in the loop).
 
 
 @njit(cache=True, inline="always")
-def state_entry(const, xhat_i, plant_i):  # pragma: no cover - compiled
+def target_entry(ref, x_op, direction):  # pragma: no cover - compiled
+    """One entry of the target x_f for the reference *ref* [% stroke]: (ref − x_op) times the
+    scheduled model's target direction entry."""
+    return (ref - x_op) * direction
+
+
+@njit(cache=True, inline="always")
+def state_entry(observer_on, xhat_i, plant_i):  # pragma: no cover - compiled
     """Model-state entry of z: the estimate x̂_i, or the plant's state x_i without observer."""
-    return xhat_i if const.observer_on else plant_i
+    return xhat_i if observer_on else plant_i
 
 
 @njit(cache=True, inline="always")
@@ -141,26 +147,26 @@ def input_entry(u, u_op, d, disturbance):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def bounds_moved(const, ff, d):  # pragma: no cover - compiled
+def bounds_moved(u_min, u_max, u_op, ff, d):  # pragma: no cover - compiled
     """(lower, upper) of z's input entry when the bounds bound the applied input: the input
     bounds less the feed-forward ff and u_op, moved by the disturbance estimate d."""
-    return const.u_min - ff - const.u_op + d, const.u_max - ff - const.u_op + d
+    return u_min - ff - u_op + d, u_max - ff - u_op + d
 
 
 @njit(cache=True, inline="always")
-def integrate(const, u, v, ff):  # pragma: no cover - compiled
+def integrate(input_rate, u, v, dt, u_min, u_max, ff):  # pragma: no cover - compiled
     """The controller's new input from the chosen v: input-rate u + v dt clipped to the bounds
     less ff (the plant gets u + ff); direct form: v."""
-    if const.input_rate:
-        return min(max(u + v * const.dt, const.u_min - ff), const.u_max - ff)
+    if input_rate:
+        return min(max(u + v * dt, u_min - ff), u_max - ff)
     return v
 
 
 @njit(cache=True, inline="always")
-def observer_start(const, i, u, innovation):  # pragma: no cover - compiled
+def observer_start(gamma_i, gain_i, u, u_op, innovation):  # pragma: no cover - compiled
     """Row i of the observer update before its Φ x̂ terms: Γ_i (u − u_op) + L_i innovation
     (innovation = (y − x_op) − x̂₁); the caller adds Φ_im x̂_m for m = 0 .. po − 1 in order."""
-    return const.obs_gamma[i] * (u - const.u_op) + const.obs_L[i] * innovation
+    return gamma_i * (u - u_op) + gain_i * innovation
 
 
 @njit(cache=True, inline="always")
@@ -176,24 +182,23 @@ def start_estimate(const, i, start, u0):  # pragma: no cover - compiled
 
 
 @njit(cache=True, inline="always")
-def observe_lanes(const, xhat, new, innovation, y, u):  # pragma: no cover - compiled
+def observe_lanes(phi, gamma, gain, x_op, u_op, xhat, new, innovation, y, u):  # pragma: no cover - compiled
     """The observer update of L lanes at once, lane last: x̂ (po, L) ← Φ x̂ + Γ (u − u_op) +
-    L ((y − x_op) − x̂₁) with y, u (L,) the measured position and the controller's input;
+    L ((y − x_op) − x̂₁) with Φ = *phi* (po, po), Γ = *gamma*, L = *gain* (po,) (the loop
+    constants' ``obs_*``), y, u (L,) the measured position and the controller's input;
     *new* (po, L) and *innovation* (L,) are scratch. Each lane's row is
     :func:`observer_start` plus Φ_im x̂_m for m in order (the same operations for 1 lane)."""
     po = xhat.shape[0]
     n_l = xhat.shape[1]
     for c in range(n_l):
-        innovation[c] = (y[c] - const.x_op) - xhat[0, c]
+        innovation[c] = (y[c] - x_op) - xhat[0, c]
     for i in range(po):
-        row = new[i]
         for c in range(n_l):
-            row[c] = observer_start(const, i, u[c], innovation[c])
+            new[i, c] = observer_start(gamma[i], gain[i], u[c], u_op, innovation[c])
         for m in range(po):
-            a = const.obs_phi[i, m]
-            xm = xhat[m]
+            a = phi[i, m]
             for c in range(n_l):
-                row[c] += a * xm[c]
+                new[i, c] += a * xhat[m, c]
     for i in range(po):
         for c in range(n_l):
             xhat[i, c] = new[i, c]

@@ -140,71 +140,83 @@ def start_state(plant_kind, plant_params, x0, const, run, u0):  # pragma: no cov
 
 
 @njit(cache=True, inline="always")
-def record_sample(rec, run, c, j, y, x_true, u_plant, aux, xhat):  # pragma: no cover - compiled
-    """Record lane c's sample j (if j >= 0): measured and true position, applied input, the
-    plant's extra signal and the observer estimate xhat (po, L)."""
-    if j >= 0:
+def record_samples(rec, run, j, y, x_true, u_plant, aux, xhat, alive):  # pragma: no cover - compiled
+    """Record sample j (if j >= 0) of every running lane c: measured and true position y[c],
+    x_true[c], applied input u_plant[c], the plant's extra signal aux[c] and the observer
+    estimate xhat[:, c] (po, L)."""
+    if j < 0:
+        return
+    s = run.scenario
+    r_y, r_x, r_u, r_aux, r_xhat = rec.y, rec.x, rec.u, rec.aux, rec.xhat
+    for c in range(y.shape[0]):
+        if not alive[c]:
+            continue
         row = run.first + c
-        s = run.scenario
-        rec.y[row, s, j] = y
-        rec.x[row, s, j] = x_true
-        rec.u[row, s, j] = u_plant
-        rec.aux[row, s, j] = aux
+        r_y[row, s, j] = y[c]
+        r_x[row, s, j] = x_true[c]
+        r_u[row, s, j] = u_plant[c]
+        r_aux[row, s, j] = aux[c]
         for i in range(xhat.shape[0]):
-            rec.xhat[row, s, j, i] = xhat[i, c]
+            r_xhat[row, s, j, i] = xhat[i, c]
 
 
 @njit(cache=True, inline="always")
-def limit_hit(const, plant_kind, x_true, y, aux):  # pragma: no cover - compiled
+def limit_hit(position_limit, current_limit, plant_kind, x_true, y, aux):  # pragma: no cover - compiled
     """The bench limit this sample hits (``STATUS_OK``: none): the position it measures (valve:
     the true one; the linear model: the measured one, as the C bench's sim port), position first;
     a non-finite value hits a finite limit. An infinite limit (simulation) is never checked."""
     position = x_true if plant_kind == PLANT_VALVE else y
-    if const.position_limit < math.inf and not (abs(position) <= const.position_limit):
+    if position_limit < math.inf and not (abs(position) <= position_limit):
         return STATUS_POSITION_LIMIT
-    if const.current_limit < math.inf and not (abs(aux) <= const.current_limit):
+    if current_limit < math.inf and not (abs(aux) <= current_limit):
         return STATUS_CURRENT_LIMIT
     return STATUS_OK
 
 
 @njit(cache=True, inline="always")
-def step_plants(plant_kind, plant_params, noise, state, u_plant, k, lanes, valve_work):  # pragma: no cover
-    """Step every running lane's plant with its applied input u_plant (L,) and measure y;
-    *lanes*: all lanes at once with the valve's lane step (a stopped lane steps too: its
+def step_plants(plant_kind, plant_params, noise, x, y, alive, u_plant, k, lanes,
+                valve_work):  # pragma: no cover - compiled
+    """Step every running lane's plant x[c] (n,) with its applied input u_plant[c] and measure
+    y[c]; *lanes*: all lanes at once with the valve's lane step (a stopped lane steps too: its
     numbers are never read); the linear plant's pre-drawn noise (L, K) is added to y."""
-    y = state.y
     if lanes:
-        valve_step_lanes(plant_params, state.x, u_plant, y, valve_work)
+        valve_step_lanes(plant_params, x, u_plant, y, valve_work)
     else:
         for c in range(y.shape[0]):
-            if state.alive[c]:
-                y[c] = plant_step(plant_kind, plant_params, state.x[c], u_plant[c])
+            if alive[c]:
+                y[c] = plant_step(plant_kind, plant_params, x[c], u_plant[c])
     if noise.shape[1] > 0:
         for c in range(y.shape[0]):
-            if state.alive[c]:
+            if alive[c]:
                 y[c] += noise[c, k]
 
 
 @njit(cache=True, inline="always")
-def stop_diverged(rec, run, state, j):  # pragma: no cover - compiled
-    """Stop every running lane whose measured position or estimate x̂₁ left the finite range:
-    its outputs from sample j + 1 on are NaN, its status ``STATUS_DIVERGED``. Returns the lanes
-    stopped."""
+def stop_diverged(rec, run, xhat, y, alive, j):  # pragma: no cover - compiled
+    """Stop every running lane whose measured position y[c] or estimate x̂₁ left the finite
+    range (:func:`mark_diverged`). Returns the lanes stopped."""
     stopped = 0
-    s = run.scenario
-    for c in range(state.y.shape[0]):
-        if not state.alive[c]:
+    for c in range(y.shape[0]):
+        if not alive[c]:
             continue
-        x1_hat = state.xhat[0, c]
-        if abs(state.y[c]) < DIVERGED and math.isfinite(x1_hat) and abs(x1_hat) < 1e12:
+        x1_hat = xhat[0, c]
+        if abs(y[c]) < DIVERGED and math.isfinite(x1_hat) and abs(x1_hat) < 1e12:
             continue
-        row = run.first + c
-        for jj in range(j + 1 if j >= 0 else 0, run.n_steps):
-            rec.y[row, s, jj] = np.nan
-            rec.x[row, s, jj] = np.nan
-            rec.u[row, s, jj] = np.nan
-            rec.aux[row, s, jj] = np.nan
-        rec.status[row, s] = STATUS_DIVERGED
-        state.alive[c] = False
+        mark_diverged(rec, run, c, j)
+        alive[c] = False
         stopped += 1
     return stopped
+
+
+@njit(cache=True)
+def mark_diverged(rec, run, c, j):  # pragma: no cover - compiled
+    """Lane c diverged at sample j: its outputs from sample j + 1 on are NaN, its status
+    ``STATUS_DIVERGED`` (a call of its own: the loop touches the record's arrays only here)."""
+    row = run.first + c
+    s = run.scenario
+    for jj in range(j + 1 if j >= 0 else 0, run.n_steps):
+        rec.y[row, s, jj] = np.nan
+        rec.x[row, s, jj] = np.nan
+        rec.u[row, s, jj] = np.nan
+        rec.aux[row, s, jj] = np.nan
+    rec.status[row, s] = STATUS_DIVERGED

@@ -46,7 +46,6 @@ from tuning.sim.loop_state import (
     STATUS_POSITION_LIMIT,
     VALVE_LANES_MIN,
     limit_hit,
-    record_sample,
     step_plants,
     stop_diverged,
 )
@@ -55,7 +54,7 @@ from tuning.sim.plant_steps import PLANT_VALVE, plant_aux, plant_position
 __all__ = ["run_mptsc"]
 
 
-@njit(cache=True, error_model="numpy")
+@njit(cache=True)
 def run_mptsc(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0,
               k1):  # pragma: no cover - compiled
     """Samples k0 .. k1 − 1 of one MPTSC run of L lanes (module doc).
@@ -68,17 +67,54 @@ def run_mptsc(plant_kind, plant_params, noise, const, lane_tables, work, state, 
     place; ``state.k[0]`` = the next sample on return); run: :class:`RunSlot`; rec:
     :class:`LoopRecord` (lane c fills row ``run.first + c`` of scenario ``run.scenario``).
     """
+    if state.x.shape[0] >= VALVE_LANES_MIN:
+        _run_in_lanes(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0, k1)
+    else:
+        _run_one_by_one(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0, k1)
+
+
+@njit(cache=True, error_model="numpy")
+def _run_in_lanes(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0,
+                  k1):  # pragma: no cover - compiled
+    """:func:`run_mptsc` with the choice of the lane kernel (at least VALVE_LANES_MIN lanes)."""
+    _samples(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0, k1, True)
+
+
+@njit(cache=True)
+def _run_one_by_one(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0,
+                    k1):  # pragma: no cover - compiled
+    """:func:`run_mptsc` with the one-controller step lane by lane (fewer lanes)."""
+    _samples(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0, k1, False)
+
+
+@njit(cache=True, inline="always", error_model="numpy")
+def _samples(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0, k1,
+             lanes_ctrl):  # pragma: no cover - compiled
+    """The loop of :func:`run_mptsc`; *lanes_ctrl* (a constant of each caller, so each compiles
+    only its own choice): the lane kernel, or the one-controller step lane by lane."""
     n_l = state.x.shape[0]
     po = const.obs_phi.shape[0]
     pc = const.target.shape[1]
     pm = model_states(const)
     disturbance = po > pm
-    scheduled = const.thresholds.shape[0] > 0
-    adaptive = const.pattern[0] > 0.0
-    recording = rec.z.shape[2] > 0
-    lanes_ctrl = n_l >= VALVE_LANES_MIN
+    # the tuples' arrays and scalars once (see mptsc.loop: an access in the loop counts a reference)
+    thresholds, target, pattern = const.thresholds, const.target, const.pattern
+    x_op, u_op, u_min, u_max, dt = const.x_op, const.u_op, const.u_min, const.u_max, const.dt
+    input_rate, observer_on = const.input_rate, const.observer_on
+    position_limit, current_limit = const.position_limit, const.current_limit
+    scheduled = thresholds.shape[0] > 0
+    adaptive = pattern[0] > 0.0
+    moving = input_rate and disturbance and const.shift_bounds
+    x, xhat, u, y = state.x, state.xhat, state.u, state.y
+    v_prev, model, alive = state.v_prev, state.model, state.alive
     s = run.scenario
-    xhat, u, y, v_prev, model, alive = state.xhat, state.u, state.y, state.v_prev, state.model, state.alive
+    first = run.first
+    n_pre = run.n_pre
+    status = rec.status
+    r_y, r_x, r_u, r_aux, r_xhat = rec.y, rec.x, rec.u, rec.aux, rec.xhat
+    r_z, r_x_f, r_model, r_v_prev = rec.z, rec.x_f, rec.model, rec.v_prev
+    obs_phi, obs_gamma, obs_L = const.obs_phi, const.obs_gamma, const.obs_L
+    recording = r_z.shape[2] > 0
     tables_now = List()  # each lane's tables of its current model
     for c in range(n_l):
         tables_now.append(lane_tables[c][model[c]])
@@ -87,6 +123,7 @@ def run_mptsc(plant_kind, plant_params, noise, const, lane_tables, work, state, 
         for c in range(n_l):
             load_lane(lanes, c, tables_now[c])
     lane_work = new_lane_workspace(lanes)
+    lane_inputs, lane_x_min, lane_x_max = lanes.inputs, lanes.x_min, lanes.x_max
     z = np.zeros((pc, n_l))
     x_f = np.zeros((pc, n_l))
     z_c = np.zeros(pc)  # one lane's z, x_f for the one-controller step
@@ -96,60 +133,59 @@ def run_mptsc(plant_kind, plant_params, noise, const, lane_tables, work, state, 
     new = np.zeros((po, n_l))
     innovation = np.zeros(n_l)
     u_plant = np.zeros(n_l)
-    moving = const.input_rate and disturbance and const.shift_bounds
     moved_lo = np.zeros(n_l)  # the moved bounds of each lane (one-controller steps)
     moved_hi = np.zeros(n_l)
     n_alive = 0
     n_limited = 0
     for c in range(n_l):
         n_alive += 1 if alive[c] else 0
-        status = rec.status[run.first + c, s]
-        n_limited += 1 if status == STATUS_POSITION_LIMIT or status == STATUS_CURRENT_LIMIT else 0
+        st = status[first + c, s]
+        n_limited += 1 if st == STATUS_POSITION_LIMIT or st == STATUS_CURRENT_LIMIT else 0
     lanes_plant = plant_kind == PLANT_VALVE and n_l >= VALVE_LANES_MIN
     valve_work = valve_lane_workspace(n_l if lanes_plant else 0)
     if n_alive == 0:
         return
     for k in range(k0, k1):
-        ref = run.start if k < run.n_pre else run.target
-        ff = run.ff_start if k < run.n_pre else run.ff_target
-        j = k - run.n_pre
+        ref = run.start if k < n_pre else run.target
+        ff = run.ff_start if k < n_pre else run.ff_target
+        j = k - n_pre
         # 1. the controller state, target and moved bounds of every running lane
         for c in range(n_l):
             if not alive[c]:
                 continue
             m = 0
             if scheduled:
-                m = schedule_index(const.thresholds, ref - const.x_op, state_entry(const, xhat[0, c], state.x[c, 0]))
+                m = schedule_index(thresholds, ref - x_op, state_entry(observer_on, xhat[0, c], x[c, 0]))
                 if m != model[c]:  # fetch another model's tables only on a switch
                     tables_now[c] = lane_tables[c][m]
                     if lanes_ctrl:
                         load_lane(lanes, c, tables_now[c])
                     model[c] = m
             for i in range(pc):
-                x_f[i, c] = target_entry(const, m, ref, i)
+                x_f[i, c] = target_entry(ref, x_op, target[m, i])
             for i in range(pm):
-                z[i, c] = state_entry(const, xhat[i, c], state.x[c, i])
-            if const.input_rate:
+                z[i, c] = state_entry(observer_on, xhat[i, c], x[c, i])
+            if input_rate:
                 d = xhat[pm, c] if disturbance else 0.0
-                z[pm, c] = input_entry(u[c], const.u_op, d, disturbance)
-                if disturbance and const.shift_bounds:
-                    lo, hi = bounds_moved(const, ff, d)
+                z[pm, c] = input_entry(u[c], u_op, d, disturbance)
+                if moving:
+                    lo, hi = bounds_moved(u_min, u_max, u_op, ff, d)
                     if lanes_ctrl:
-                        lanes.x_min[pm, c] = lo
-                        lanes.x_max[pm, c] = hi
+                        lane_x_min[pm, c] = lo
+                        lane_x_max[pm, c] = hi
                     else:  # written into the lane's tables just before its step (they share the array)
                         moved_lo[c] = lo
                         moved_hi[c] = hi
             if recording and j >= 0:
                 for i in range(pc):
-                    rec.z[run.first + c, s, j, i] = z[i, c]
-                    rec.x_f[run.first + c, s, j, i] = x_f[i, c]
-                rec.model[run.first + c, s, j] = m
-                rec.v_prev[run.first + c, s, j] = v_prev[c]
+                    r_z[first + c, s, j, i] = z[i, c]
+                    r_x_f[first + c, s, j, i] = x_f[i, c]
+                r_model[first + c, s, j] = m
+                r_v_prev[first + c, s, j] = v_prev[c]
         # 2. the choice
         if lanes_ctrl:
             if adaptive:
-                fill_adaptive_lanes(lanes.inputs, const.pattern, v_prev)
+                fill_adaptive_lanes(lane_inputs, pattern, v_prev)
             select_lanes(lanes, z, x_f, lane_work, index, fallback)
         # 3. the input, the record, the limits
         for c in range(n_l):
@@ -162,26 +198,32 @@ def run_mptsc(plant_kind, plant_params, noise, const, lane_tables, work, state, 
                     x_f_c[i] = x_f[i, c]
                 if lanes_ctrl:
                     for i in range(pc):
-                        tables.x_min[i] = lanes.x_min[i, c]
-                        tables.x_max[i] = lanes.x_max[i, c]
+                        tables.x_min[i] = lane_x_min[i, c]
+                        tables.x_max[i] = lane_x_max[i, c]
                 elif moving:
                     tables.x_min[pm] = moved_lo[c]
                     tables.x_max[pm] = moved_hi[c]
                 if adaptive:
-                    fill_adaptive_inputs(tables.inputs, const.pattern, v_prev[c])
+                    fill_adaptive_inputs(tables.inputs, pattern, v_prev[c])
                 idx = select_index(tables, z_c, x_f_c, work)
-                v = lanes.inputs[idx, c] if lanes_ctrl else tables.inputs[idx]
+                v = lane_inputs[idx, c] if lanes_ctrl else tables.inputs[idx]
             else:
-                v = lanes.inputs[index[c], c]
+                v = lane_inputs[index[c], c]
             v_prev[c] = v
-            u[c] = integrate(const, u[c], v, ff)
+            u[c] = integrate(input_rate, u[c], v, dt, u_min, u_max, ff)
             u_plant[c] = u[c] + ff
-            x_true = plant_position(plant_kind, plant_params, state.x[c])
-            aux = plant_aux(plant_kind, plant_params, state.x[c])
-            record_sample(rec, run, c, j, y[c], x_true, u_plant[c], aux, xhat)
-            hit = limit_hit(const, plant_kind, x_true, y[c], aux)
-            if hit != STATUS_OK:
-                rec.status[run.first + c, s] = hit
+            x_now = plant_position(plant_kind, plant_params, x[c])
+            aux_now = plant_aux(plant_kind, plant_params, x[c])
+            if j >= 0:  # the record (the arrays hoisted above: no helper taking the tuple here)
+                r_y[first + c, s, j] = y[c]
+                r_x[first + c, s, j] = x_now
+                r_u[first + c, s, j] = u_plant[c]
+                r_aux[first + c, s, j] = aux_now
+                for i in range(po):
+                    r_xhat[first + c, s, j, i] = xhat[i, c]
+            hit = limit_hit(position_limit, current_limit, plant_kind, x_now, y[c], aux_now)
+            if hit != STATUS_OK:  # stops the lane after its sample is recorded
+                status[first + c, s] = hit
                 alive[c] = False
                 n_alive -= 1
                 n_limited += 1
@@ -189,9 +231,10 @@ def run_mptsc(plant_kind, plant_params, noise, const, lane_tables, work, state, 
             state.k[0] = k + 1
             return
         # 4. the observer, the plants, divergence
-        observe_lanes(const, xhat, new, innovation, y, u)
-        step_plants(plant_kind, plant_params, noise, state, u_plant, k, lanes_plant and n_limited == 0, valve_work)
-        n_alive -= stop_diverged(rec, run, state, j)
+        observe_lanes(obs_phi, obs_gamma, obs_L, x_op, u_op, xhat, new, innovation, y, u)
+        step_plants(plant_kind, plant_params, noise, x, y, alive, u_plant, k, lanes_plant and n_limited == 0,
+                    valve_work)
+        n_alive -= stop_diverged(rec, run, xhat, y, alive, j)
         if n_alive == 0:
             state.k[0] = k + 1
             return

@@ -12,7 +12,7 @@ from numba import njit
 
 from mptsc.loop import observe_lanes
 from plant_models.valve_lanes import valve_lane_workspace
-from tuning.sim.loop_state import VALVE_LANES_MIN, record_sample, step_plants, stop_diverged
+from tuning.sim.loop_state import VALVE_LANES_MIN, record_samples, step_plants, stop_diverged
 from tuning.sim.pid import pid_step
 from tuning.sim.plant_steps import PLANT_VALVE, plant_aux, plant_position
 
@@ -26,10 +26,13 @@ def run_pid(plant_kind, plant_params, noise, const, gains, pid_state, state, run
     :func:`tuning.sim.mptsc_loop.run_mptsc`."""
     n_l = state.x.shape[0]
     po = const.obs_phi.shape[0]
-    u, y, alive = state.u, state.y, state.alive
+    x, u, y, alive, xhat = state.x, state.u, state.y, state.alive, state.xhat
+    dt, u_min, u_max = const.dt, const.u_min, const.u_max
     new = np.zeros((po, n_l))
     innovation = np.zeros(n_l)
     u_plant = np.zeros(n_l)
+    x_now = np.zeros(n_l)
+    aux_now = np.zeros(n_l)
     lanes_plant = plant_kind == PLANT_VALVE and n_l >= VALVE_LANES_MIN
     valve_work = valve_lane_workspace(n_l if lanes_plant else 0)
     n_alive = n_l
@@ -40,13 +43,15 @@ def run_pid(plant_kind, plant_params, noise, const, gains, pid_state, state, run
         for c in range(n_l):
             if not alive[c]:
                 continue
-            u[c] = pid_step(gains[c], pid_state[c], ref, y[c], const.dt, const.u_min, const.u_max)
+            u[c] = pid_step(gains[c], pid_state[c], ref, y[c], dt, u_min, u_max)
             u_plant[c] = u[c] + ff
-            record_sample(rec, run, c, j, y[c], plant_position(plant_kind, plant_params, state.x[c]), u_plant[c],
-                          plant_aux(plant_kind, plant_params, state.x[c]), state.xhat)
-        observe_lanes(const, state.xhat, new, innovation, y, u)
-        step_plants(plant_kind, plant_params, noise, state, u_plant, k, lanes_plant, valve_work)
-        n_alive -= stop_diverged(rec, run, state, j)
+            x_now[c] = plant_position(plant_kind, plant_params, x[c])
+            aux_now[c] = plant_aux(plant_kind, plant_params, x[c])
+        record_samples(rec, run, j, y, x_now, u_plant, aux_now, xhat, alive)
+        observe_lanes(const.obs_phi, const.obs_gamma, const.obs_L, const.x_op, const.u_op, xhat, new, innovation, y,
+                      u)
+        step_plants(plant_kind, plant_params, noise, x, y, alive, u_plant, k, lanes_plant, valve_work)
+        n_alive -= stop_diverged(rec, run, xhat, y, alive, j)
         if n_alive == 0:
             break
     state.k[0] = run.n_pre + run.n_steps
