@@ -18,8 +18,7 @@ publishes its own names the same way (``from hil.protocol import BenchParams``).
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from mptsc.lazy_names import lazy_names
 
 #: published name -> "module" (the same name there) or "module:name"
 _LAZY = {
@@ -43,15 +42,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    target = _LAZY.get(name)
-    if target is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module, _, attr = target.partition(":")
-    value = getattr(importlib.import_module(module), attr or name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _LAZY, __all__)

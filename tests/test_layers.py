@@ -260,7 +260,9 @@ def lazy_table_problems(package: str) -> list[str]:
             bad.append(f"{_show(path)}: {name} -> {target} is not {package}'s own module")
         elif module not in MODULES or (attr or name) not in _defined(MODULES[module]):
             bad.append(f"{_show(path)}: {name} -> {target}: not defined there")
-    for node in ast.walk(tree):
+    checking = [n for n in tree.body if isinstance(n, ast.If) and isinstance(n.test, ast.Name)
+                and n.test.id == "TYPE_CHECKING"]
+    for node in (sub for block in checking for sub in ast.walk(block)):
         if isinstance(node, ast.ImportFrom) and node.module and node.module.startswith(package + "."):
             for alias in node.names:
                 name = alias.asname or alias.name

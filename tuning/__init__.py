@@ -24,8 +24,7 @@ and the exceptions of :mod:`tuning.errors`. Each sub-package publishes its own n
 
 from __future__ import annotations
 
-import importlib
-from typing import Any
+from mptsc.lazy_names import lazy_names
 
 #: published name -> "module" (the same name there) or "module:name"
 _LAZY = {
@@ -70,15 +69,4 @@ __all__ = [
 ]
 
 
-def __getattr__(name: str) -> Any:
-    target = _LAZY.get(name)
-    if target is None:
-        raise AttributeError(f"module 'tuning' has no attribute {name!r}")
-    module, _, attr = target.partition(":")
-    value = getattr(importlib.import_module(module), attr or name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _LAZY, __all__)

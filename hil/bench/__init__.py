@@ -10,8 +10,9 @@ stopped) and :func:`next_boot_counter`; :func:`load_bench_config` and
 
 from __future__ import annotations
 
-import importlib
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING
+
+from mptsc.lazy_names import lazy_names
 
 #: published name -> "module" (the same name there) or "module:name"
 _LAZY = {
@@ -44,15 +45,4 @@ if TYPE_CHECKING:  # pragma: no cover
     from hil.bench.serve import serve as serve_endpoint
 
 
-def __getattr__(name: str) -> Any:
-    target = _LAZY.get(name)
-    if target is None:
-        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    module, _, attr = target.partition(":")
-    value = getattr(importlib.import_module(module), attr or name)
-    globals()[name] = value
-    return value
-
-
-def __dir__() -> list[str]:
-    return sorted(set(globals()) | set(__all__))
+__getattr__, __dir__ = lazy_names(__name__, _LAZY, __all__)
