@@ -17,7 +17,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import dataclass, field
-from typing import Any, Literal, cast
+from typing import Any, Literal, NamedTuple, cast
 
 import numpy as np
 from numba import njit, prange
@@ -230,41 +230,58 @@ def mptsc_closed_loop(tables: ControllerTables, pattern: np.ndarray | None = Non
     return x, u
 
 
+class PaddedTables(NamedTuple):
+    """The tables of n_c candidates zero-padded to one prediction length (:func:`stack_tables`),
+    with the bounds they share: phi (n_c, n_max, p, p), gamma, gamma_f, reach (n_c, n_max, ·),
+    weights (n_c, n_max), factor (n_c, m, p), n_points (n_c,) int64, r, zeta (n_c,), inputs
+    (n_c, n_u), patterns (n_c, 5), x_min, x_max (p,), bounded (n_b,) int64."""
+
+    phi: np.ndarray
+    gamma: np.ndarray
+    n_points: np.ndarray
+    factor: np.ndarray
+    gamma_f: np.ndarray
+    weights: np.ndarray
+    r: np.ndarray
+    zeta: np.ndarray
+    reach: np.ndarray
+    inputs: np.ndarray
+    patterns: np.ndarray
+    x_min: np.ndarray
+    x_max: np.ndarray
+    bounded: np.ndarray
+
+
 @njit(cache=True)
-def _batch_one(c, phi, gamma, n_points, factor, gamma_f, weights, r, zeta, reach, inputs,
-               patterns, x_min, x_max, bounded, F, G, refs, x_out, u_out, idx_out):  # pragma: no cover - compiled
-    n_p = n_points[c]
+def _batch_one(c, padded, F, G, refs, x_out, u_out, idx_out):  # pragma: no cover - compiled
+    n_p = padded.n_points[c]
     tables = ControllerTables(
-        np.ascontiguousarray(phi[c, :n_p]),
-        np.ascontiguousarray(gamma[c, :n_p]),
-        np.ascontiguousarray(factor[c]),
-        np.ascontiguousarray(gamma_f[c, :n_p]),
-        inputs[c],
-        np.ascontiguousarray(weights[c, :n_p]),
-        r[c],
-        zeta[c],
-        x_min,
-        x_max,
-        bounded,
-        np.ascontiguousarray(reach[c, :n_p]),
+        np.ascontiguousarray(padded.phi[c, :n_p]),
+        np.ascontiguousarray(padded.gamma[c, :n_p]),
+        np.ascontiguousarray(padded.factor[c]),
+        np.ascontiguousarray(padded.gamma_f[c, :n_p]),
+        padded.inputs[c],
+        np.ascontiguousarray(padded.weights[c, :n_p]),
+        padded.r[c],
+        padded.zeta[c],
+        padded.x_min,
+        padded.x_max,
+        padded.bounded,
+        np.ascontiguousarray(padded.reach[c, :n_p]),
     )
-    _mptsc_loop(tables, patterns[c], F, G, refs, x_out[c], u_out[c], idx_out[c])
+    _mptsc_loop(tables, padded.patterns[c], F, G, refs, x_out[c], u_out[c], idx_out[c])
 
 
 @njit(cache=True)
-def _batch_serial(phi, gamma, n_points, factor, gamma_f, weights, r, zeta, reach, inputs,
-                  patterns, x_min, x_max, bounded, F, G, refs, x_out, u_out, idx_out):  # pragma: no cover - compiled
-    for c in range(n_points.shape[0]):
-        _batch_one(c, phi, gamma, n_points, factor, gamma_f, weights, r, zeta, reach, inputs,
-                   patterns, x_min, x_max, bounded, F, G, refs, x_out, u_out, idx_out)
+def _batch_serial(padded, F, G, refs, x_out, u_out, idx_out):  # pragma: no cover - compiled
+    for c in range(padded.n_points.shape[0]):
+        _batch_one(c, padded, F, G, refs, x_out, u_out, idx_out)
 
 
 @njit(cache=True, parallel=True)
-def _batch_parallel(phi, gamma, n_points, factor, gamma_f, weights, r, zeta, reach, inputs,
-                    patterns, x_min, x_max, bounded, F, G, refs, x_out, u_out, idx_out):  # pragma: no cover - compiled
-    for c in prange(n_points.shape[0]):
-        _batch_one(c, phi, gamma, n_points, factor, gamma_f, weights, r, zeta, reach, inputs,
-                   patterns, x_min, x_max, bounded, F, G, refs, x_out, u_out, idx_out)
+def _batch_parallel(padded, F, G, refs, x_out, u_out, idx_out):  # pragma: no cover - compiled
+    for c in prange(padded.n_points.shape[0]):
+        _batch_one(c, padded, F, G, refs, x_out, u_out, idx_out)
 
 
 def stack_tables(tables: list[ControllerTables], patterns: list[np.ndarray] | None = None
@@ -333,10 +350,10 @@ def batch_closed_loops(
     idx = np.zeros((n_c, refs.size), dtype=np.int64)
     first = tables[0]
     kernel = _batch_parallel if parallel else _batch_serial
-    kernel(stacked["phi"], stacked["gamma"], stacked["n_points"], stacked["factor"],
-           stacked["gamma_f"], stacked["weights"], stacked["r"], stacked["zeta"],
-           stacked["reach"], stacked["inputs"], stacked["patterns"], first.x_min, first.x_max,
-           first.bounded, F, G, refs, x, u, idx)
+    padded = PaddedTables(stacked["phi"], stacked["gamma"], stacked["n_points"], stacked["factor"],
+                          stacked["gamma_f"], stacked["weights"], stacked["r"], stacked["zeta"], stacked["reach"],
+                          stacked["inputs"], stacked["patterns"], first.x_min, first.x_max, first.bounded)
+    kernel(padded, F, G, refs, x, u, idx)
     return x, u
 
 
