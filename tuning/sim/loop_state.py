@@ -12,8 +12,9 @@ A run is L lanes (candidates advanced in lockstep, 1 included) of one scenario. 
 * :class:`LoopRecord` - the batch-shaped outputs (candidate, scenario, sample), optionally with
   what the controller saw at every sample (z, x_f, the local model, the previous input (rate)).
 
-The inlined pieces here (recording, the bench's limits, divergence, the plants' step) are the
-parts both loops share. Units: positions and inputs in %, coil current in A.
+The inlined pieces here (the bench's limits, divergence, the plants' step; the record of the PID
+loop - the MPTSC loop writes its record from arrays it hoisted, see :mod:`mptsc.loop` on why) are
+the parts the loops share. Units: positions and inputs in %, coil current in A.
 """
 
 from __future__ import annotations
@@ -29,7 +30,8 @@ from plant_models.valve_lanes import valve_step_lanes
 from tuning.sim.plant_steps import PLANT_VALVE, plant_position, plant_step
 
 __all__ = ["DIVERGED", "STATUS_CURRENT_LIMIT", "STATUS_DIVERGED", "STATUS_OK", "STATUS_POSITION_LIMIT",
-           "VALVE_LANES_MIN", "LoopRecord", "LoopState", "RunSlot", "new_record", "start_state"]
+           "VALVE_LANES_MIN", "LoopRecord", "LoopState", "RunSlot", "limit_hit", "mark_diverged", "new_record",
+           "record_samples", "start_state", "step_plants", "stop_diverged"]
 
 #: |y| above which a run counts as diverged (position units)
 DIVERGED = 1e6
