@@ -73,6 +73,15 @@ command -v insmod >/dev/null 2>&1 || [ -x /usr/sbin/insmod ] || need+=(kmod)
 command -v ip >/dev/null 2>&1 || [ -x /usr/sbin/ip ] || need+=(iproute2)
 if [ "${#need[@]}" -gt 0 ]; then log "installing ${need[*]}"; apt_install "${need[@]}"; fi
 
+# UML maps guest memory into each guest process page by page: a guest process that allocates much
+# (numba compiling the loop's kernels) passes the default 65530 mappings per process and UML dies
+# ("UML ran out of memory on the host side"); raise the limit where we may
+MAP_COUNT=1048576
+if [ "$(cat /proc/sys/vm/max_map_count 2>/dev/null || echo 0)" -lt "$MAP_COUNT" ]; then
+    sysctl -q -w vm.max_map_count="$MAP_COUNT" 2>/dev/null \
+        || log "warning: vm.max_map_count is $(cat /proc/sys/vm/max_map_count) and could not be raised"
+fi
+
 RUN="$(mktemp -d /tmp/mptsc-uml.XXXXXX)"
 mkdir -p "$RUN/guest-tmp"
 trap 'rm -rf "$RUN"' EXIT
