@@ -10,7 +10,8 @@
 * :mod:`tuning.benchmark` - the timing harness of ``mptsc benchmark`` (controller step times, the
   OSQP MPC peer, tuning speed).
 * Root modules used by all of them: :mod:`tuning.errors`, :mod:`tuning.pareto` (front maths,
-  knee), :mod:`tuning.params_file` (the parameter file).
+  knee), :mod:`tuning.params_file` (the parameter file), :mod:`tuning.figure` (figures without
+  pyplot's global state: what every plotting function draws on).
 
 The Python API (loaded lazily, so ``import tuning`` stays light): :func:`tune` (what
 ``mptsc tune`` runs; returns a :class:`TuneResult`), :class:`Callback` (called after each chunk
@@ -65,7 +66,7 @@ __all__ = [
     "simulate",
     "tune",
     # sub-packages and root modules
-    "benchmark", "errors", "front", "paper", "params_file", "pareto", "search", "sim",
+    "benchmark", "errors", "figure", "front", "paper", "params_file", "pareto", "search", "sim",
 ]
 
 

@@ -3,8 +3,11 @@ table / pick / compare (:mod:`.inspect`), plots, verification re-runs, the offli
 the float32 export check and the diagnosis of prediction and estimation (:mod:`.diagnose`).
 
 Published (loaded lazily): :func:`open_run` / :class:`RunReader`; :func:`front_view`,
-:func:`pick_index`, :func:`params_toml`, :func:`compare_runs`; :func:`plot_run`,
-:func:`plot_comparison`; :func:`unseen_steps`, :func:`knee_on_steps`, :func:`unseen_table`;
+:func:`pick_index`, :func:`params_toml`, :func:`compare_runs`; :func:`plot_run` (writes the
+figures of ``mptsc front plot``), the figures one by one (:func:`plot_objectives`,
+:func:`plot_parallel_coordinates`, :func:`plot_step_responses`, :func:`plot_hypervolume`,
+:func:`plot_comparison`: each returns a :class:`matplotlib.figure.Figure`, takes ``fig=`` and
+writes a file only given ``path=``); :func:`unseen_steps`, :func:`knee_on_steps`, :func:`unseen_table`;
 :func:`verify_run` (:func:`verify_candidate` with an evaluator of one's own,
 :class:`ScenarioEvaluator`); :func:`report_from_run`; :func:`export_optuna`; :func:`check_export`;
 :func:`diagnose_config` (:func:`diagnosis_lines` prints, :func:`diagnosis_figures` draws it).
@@ -26,6 +29,10 @@ _LAZY = {
     "compare_runs": "tuning.front.inspect",
     "plot_run": "tuning.front.plots",
     "plot_comparison": "tuning.front.plots",
+    "plot_hypervolume": "tuning.front.plots",
+    "plot_objectives": "tuning.front.plots",
+    "plot_parallel_coordinates": "tuning.front.plots",
+    "plot_step_responses": "tuning.front.plots",
     "unseen_steps": "tuning.front.unseen",
     "knee_on_steps": "tuning.front.unseen",
     "unseen_table": "tuning.front.unseen",
@@ -61,7 +68,11 @@ __all__ = [
     "params_toml",
     "pick_index",
     "plot_comparison",
+    "plot_hypervolume",
+    "plot_objectives",
+    "plot_parallel_coordinates",
     "plot_run",
+    "plot_step_responses",
     "report_from_run",
     "unseen_steps",
     "unseen_table",
@@ -80,7 +91,14 @@ if TYPE_CHECKING:  # pragma: no cover
     from tuning.front.export_check import ExportCheck, check_export
     from tuning.front.inspect import compare_runs, front_view, params_toml, pick_index
     from tuning.front.optuna_export import export_optuna
-    from tuning.front.plots import plot_comparison, plot_run
+    from tuning.front.plots import (
+        plot_comparison,
+        plot_hypervolume,
+        plot_objectives,
+        plot_parallel_coordinates,
+        plot_run,
+        plot_step_responses,
+    )
     from tuning.front.report import report_from_run
     from tuning.front.run_reader import RunReader, open_run
     from tuning.front.unseen import knee_on_steps, unseen_steps, unseen_table

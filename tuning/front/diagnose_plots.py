@@ -1,18 +1,20 @@
-"""PNG figures of :func:`tuning.front.diagnose.diagnose` (``mptsc diagnose --out``).
+"""Figures of :func:`tuning.front.diagnose.diagnose` (``mptsc diagnose --out``).
 
 One figure per scenario (positions, prediction errors per point, observer state errors, the
-disturbance estimate against the static disturbance) and one of the static maps. Each function
-returns the path it wrote.
+disturbance estimate against the static disturbance) and one of the static maps. Each ``plot_*``
+function returns its :class:`matplotlib.figure.Figure`, drawn without pyplot's global state
+(``fig=`` draws into one's own, ``path=`` also writes the PNG; :mod:`tuning.figure`);
+:func:`write_figures` writes them all into a folder and returns the paths.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from tuning.figure import new_figure, save_figure
 from tuning.front.diagnose import Diagnosis, ScenarioDiagnosis, StaticMap
 
 if TYPE_CHECKING:
@@ -21,28 +23,14 @@ if TYPE_CHECKING:
 __all__ = ["plot_scenario", "plot_static_map", "write_figures"]
 
 
-def _pyplot() -> ModuleType:
-    import matplotlib  # heavy optional dependency: imported when a figure is drawn
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
-
-
-def _save(fig: Figure, path: Path) -> None:
-    fig.tight_layout()
-    fig.savefig(path, dpi=80, metadata={"Software": None})
-    _pyplot().close(fig)
-
-
-def plot_scenario(sd: ScenarioDiagnosis, point_times: np.ndarray, path: Path) -> Path:
-    """Positions, model and trajectory prediction errors per point l, observer errors and the
-    disturbance of one scenario."""
-    plt = _pyplot()
+def plot_scenario(sd: ScenarioDiagnosis, point_times: np.ndarray, path: str | Path | None = None, *,
+                  fig: Figure | None = None) -> Figure:
+    """Positions, model and trajectory prediction errors per point l (*point_times* [s], (L,)),
+    observer errors and the disturbance of one scenario, against t [ms]: 4 + n_states axes."""
     n_states = sd.state_error.shape[1]
     rows = 3 + n_states + 1
-    fig, axes = plt.subplots(rows, 1, figsize=(8, 2.0 * rows), sharex=True)
+    fig = new_figure(fig, (8, 2.0 * rows))
+    axes = fig.subplots(rows, 1, sharex=True)
     t = sd.t * 1e3
     axes[0].plot(t, sd.y, lw=0.5, color="0.6", label="measured")
     axes[0].plot(t, sd.x_true, lw=1.0, label="true")
@@ -65,14 +53,14 @@ def plot_scenario(sd: ScenarioDiagnosis, point_times: np.ndarray, path: Path) ->
     ax.set_ylabel("disturbance [% input]")
     ax.legend(fontsize=7, loc="best")
     ax.set_xlabel("t [ms]")
-    _save(fig, path)
-    return path
+    return save_figure(fig, path, dpi=80)
 
 
-def plot_static_map(sm: StaticMap, path: Path) -> Path:
-    """The valve's holding input against position per pressure, and the model's line."""
-    plt = _pyplot()
-    fig, ax = plt.subplots(figsize=(7, 4.5))
+def plot_static_map(sm: StaticMap, path: str | Path | None = None, *, fig: Figure | None = None) -> Figure:
+    """The valve's holding input [%] against position [% stroke], a line per pressure, and the
+    model's line (dashed, last)."""
+    fig = new_figure(fig, (7, 4.5))
+    ax = fig.subplots()
     for p_index, pressure in enumerate(sm.pressures):
         ax.plot(sm.positions, sm.valve[p_index], lw=1.0, label=f"valve at {pressure:g} bar")
     ax.plot(sm.positions, sm.model, "k--", lw=1.2, label="model (linear)")
@@ -81,8 +69,7 @@ def plot_static_map(sm: StaticMap, path: Path) -> Path:
     ax.set_title("static map: holding input vs position")
     ax.legend(fontsize=8, loc="best")
     ax.grid(alpha=0.3)
-    _save(fig, path)
-    return path
+    return save_figure(fig, path, dpi=80)
 
 
 def write_figures(diag: Diagnosis, out_dir: Path) -> list[Path]:
@@ -92,7 +79,10 @@ def write_figures(diag: Diagnosis, out_dir: Path) -> list[Path]:
     paths = []
     for index, sd in enumerate(diag.scenarios):
         safe = "".join(c if c.isalnum() or c in "-_" else "_" for c in sd.name)
-        paths.append(plot_scenario(sd, diag.point_times, out_dir / f"{index:02d}_{safe}.png"))
+        path = out_dir / f"{index:02d}_{safe}.png"
+        plot_scenario(sd, diag.point_times, path)
+        paths.append(path)
     if diag.static is not None:
-        paths.append(plot_static_map(diag.static, out_dir / "static_map.png"))
+        plot_static_map(diag.static, out_dir / "static_map.png")
+        paths.append(out_dir / "static_map.png")
     return paths

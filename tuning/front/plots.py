@@ -1,17 +1,19 @@
-"""PNG figures of a run for ``mptsc front plot`` and ``front compare``.
+"""Figures of a run for ``mptsc front plot`` and ``front compare``, and for notebooks.
 
-Each function draws one figure and returns the data it plotted (so tests check the data, not
-only that a file exists).
+Each ``plot_*`` function draws one :class:`matplotlib.figure.Figure` without pyplot's global
+state and returns it (:mod:`tuning.figure`): ``fig=`` draws into a figure of one's own (cleared
+first), ``path=`` also writes the PNG; without a path nothing is written. :func:`plot_run` writes
+every figure of ``mptsc front plot`` into a folder.
 """
 
 from __future__ import annotations
 
 from pathlib import Path
-from types import ModuleType
 from typing import TYPE_CHECKING
 
 import numpy as np
 
+from tuning.figure import new_figure, save_figure
 from tuning.front.inspect import Comparison
 from tuning.front.run_reader import Archive, RunReader
 from tuning.pareto import knee_index
@@ -25,43 +27,33 @@ LABELS = {"rise_time_s": "rise time [s]", "settling_time_s": "settling time [s]"
 PAIRS = ((0, 1), (0, 2), (1, 2))
 
 
-def _pyplot() -> ModuleType:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+__all__ = ["plot_comparison", "plot_hypervolume", "plot_objectives", "plot_parallel_coordinates", "plot_run",
+           "plot_step_responses"]
 
 
-def _save(fig: Figure, path: Path) -> None:
-    fig.tight_layout()
-    fig.savefig(path, dpi=90, metadata={"Software": None})
-    _pyplot().close(fig)
-
-
-def plot_objectives(archive: Archive, path: Path) -> dict[str, np.ndarray]:
-    """Pairwise objective scatter: every evaluation, the feasible ones, the front highlighted.
-    Returns {"all": F (n, 3), "front": F_front (k, 3), "front_ids": ids}."""
-    plt = _pyplot()
+def plot_objectives(archive: Archive, path: str | Path | None = None, *, fig: Figure | None = None) -> Figure:
+    """Pairwise objective scatter (three axes: rise/settling, rise/overshoot, settling/overshoot;
+    times in s, overshoot in %): the infeasible evaluations, the feasible ones, the front (in this
+    order, one scatter collection each; the front's labelled with the member ids in ``gid``)."""
     front = archive.front_indices()
     feasible = np.all(archive.G <= 0, axis=1) if archive.G.shape[1] else np.ones(len(archive.ids), bool)
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+    fig = new_figure(fig, (14, 4.2))
+    axes = fig.subplots(1, 3)
     for ax, (a, b) in zip(axes, PAIRS, strict=True):
         ax.scatter(archive.F[~feasible, a], archive.F[~feasible, b], s=8, c="0.8", label="infeasible")
         ax.scatter(archive.F[feasible, a], archive.F[feasible, b], s=10, c="tab:blue", label="feasible")
-        ax.scatter(archive.F[front, a], archive.F[front, b], s=36, c="tab:red", label="front")
+        drawn = ax.scatter(archive.F[front, a], archive.F[front, b], s=36, c="tab:red", label="front")
+        drawn.set_gid(",".join(archive.ids[i] for i in front))
         ax.set_xlabel(LABELS[OBJECTIVE_NAMES[a]])
         ax.set_ylabel(LABELS[OBJECTIVE_NAMES[b]])
     axes[0].legend(fontsize=8)
-    _save(fig, path)
-    return {"all": archive.F, "front": archive.F[front], "front_ids": [archive.ids[i] for i in front]}
+    return save_figure(fig, path)
 
 
-def plot_parallel_coordinates(archive: Archive, path: Path) -> dict[str, np.ndarray]:
+def plot_parallel_coordinates(archive: Archive, path: str | Path | None = None, *,
+                              fig: Figure | None = None) -> Figure:
     """Decision variables of the front members, each scaled to [0, 1] over all evaluations
-    (log10 first for variables spanning more than two decades). Returns {"scaled": (k, n_var)}."""
-    plt = _pyplot()
+    (log10 first for variables spanning more than two decades): one line per member."""
     P = archive.P.copy()
     positive = np.all(P > 0, axis=0)
     wide = positive & (P.max(axis=0) > 100 * np.where(positive, P.min(axis=0), 1.0))
@@ -69,28 +61,29 @@ def plot_parallel_coordinates(archive: Archive, path: Path) -> dict[str, np.ndar
     low, high = P.min(axis=0), P.max(axis=0)
     scaled = (P - low) / np.where(high > low, high - low, 1.0)
     front = archive.front_indices()
-    fig, ax = plt.subplots(figsize=(8, 4.5))
+    fig = new_figure(fig, (8, 4.5))
+    ax = fig.subplots()
     x = np.arange(len(archive.var_names))
     for i in front:
         ax.plot(x, scaled[i], "-o", alpha=0.7, lw=1)
     ax.set_xticks(x, [f"log10 {n}" if w else n for n, w in zip(archive.var_names, wide, strict=True)])
     ax.set_ylabel("scaled over all evaluations")
     ax.set_title(f"decision variables of the {len(front)} front members")
-    _save(fig, path)
-    return {"scaled": scaled[front]}
+    return save_figure(fig, path)
 
 
-def plot_step_responses(reader: RunReader, ids: list[str], path: Path) -> dict[str, dict]:
-    """Position against reference for every scenario, one column per scenario, a line per id.
-    Returns {id: {scenario: {"t", "x1", "x_ref"}}} of what was drawn (ids without traces skipped)."""
-    plt = _pyplot()
+def plot_step_responses(reader: RunReader, ids: list[str], path: str | Path | None = None, *,
+                        fig: Figure | None = None) -> Figure:
+    """Position [%] (top row) and input u [%] (bottom row) against t [ms], one column per
+    scenario, a line per id labelled with it (ids without traces skipped), the reference dashed."""
     drawn: dict[str, dict] = {}
     for cid in ids:
         trace = reader.trace(cid)
         if trace is not None:
             drawn[cid] = trace
     scenarios = reader.scenario_names() or ["-"]
-    fig, axes = plt.subplots(2, len(scenarios), figsize=(4 * len(scenarios), 6), squeeze=False)
+    fig = new_figure(fig, (4 * len(scenarios), 6))
+    axes = fig.subplots(2, len(scenarios), squeeze=False)
     for col, name in enumerate(scenarios):
         for cid, trace in drawn.items():
             if name not in trace:
@@ -106,34 +99,32 @@ def plot_step_responses(reader: RunReader, ids: list[str], path: Path) -> dict[s
         axes[1, col].set_ylabel("u [%]")
         axes[1, col].set_xlabel("t [ms]")
     axes[0, 0].legend(fontsize=7)
-    _save(fig, path)
-    return drawn
+    return save_figure(fig, path)
 
 
-def plot_hypervolume(reader: RunReader, path: Path) -> dict[str, np.ndarray]:
-    """Archive hypervolume per generation. Returns {"generation": (g,), "hypervolume": (g,)}."""
-    plt = _pyplot()
+def plot_hypervolume(reader: RunReader, path: str | Path | None = None, *, fig: Figure | None = None) -> Figure:
+    """Archive hypervolume per generation (one line)."""
     gens = reader.generations()
-    fig, ax = plt.subplots(figsize=(6, 4))
+    fig = new_figure(fig, (6, 4))
+    ax = fig.subplots()
     ax.plot(gens[:, 0], gens[:, 2], "-o")
     ax.set_xlabel("generation")
     ax.set_ylabel("hypervolume of the archive front")
-    _save(fig, path)
-    return {"generation": gens[:, 0], "hypervolume": gens[:, 2]}
+    return save_figure(fig, path)
 
 
-def plot_comparison(comparison: Comparison, path: Path) -> dict[str, np.ndarray]:
-    """Both fronts in one figure (pairwise objectives). Returns the two fronts drawn."""
-    plt = _pyplot()
-    fig, axes = plt.subplots(1, 3, figsize=(14, 4.2))
+def plot_comparison(comparison: Comparison, path: str | Path | None = None, *,
+                    fig: Figure | None = None) -> Figure:
+    """Both fronts in one figure (pairwise objectives, one scatter collection per run and axes)."""
+    fig = new_figure(fig, (14, 4.2))
+    axes = fig.subplots(1, 3)
     for ax, (a, b) in zip(axes, PAIRS, strict=True):
         for F, name, marker in zip(comparison.fronts, comparison.names, ("o", "s"), strict=True):
             ax.scatter(F[:, a], F[:, b], s=30, marker=marker, alpha=0.8, label=name)
         ax.set_xlabel(LABELS[OBJECTIVE_NAMES[a]])
         ax.set_ylabel(LABELS[OBJECTIVE_NAMES[b]])
     axes[0].legend(fontsize=8)
-    _save(fig, path)
-    return {"a": comparison.fronts[0], "b": comparison.fronts[1]}
+    return save_figure(fig, path)
 
 
 def plot_run(reader: RunReader, out_dir: Path, ids: list[str] | None = None) -> dict[str, Path]:

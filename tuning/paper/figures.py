@@ -1,22 +1,27 @@
-"""PNG figures of the paper benchmark (Figs. 1-3 of Makarow et al. 2017), matplotlib Agg.
+"""Figures of the paper benchmark (Figs. 1-3 of Makarow et al. 2017).
 
-Figures are drawn on :class:`matplotlib.figure.Figure` with the Agg canvas, so no global
-backend state is touched. Times in s, states in the plant's units, u in the input's unit.
+Each ``plot_*`` function returns a :class:`matplotlib.figure.Figure` drawn without pyplot's
+global state, so no backend is touched (:mod:`tuning.figure`): ``fig=`` draws into one's own
+(cleared first), ``path=`` also writes the PNG. :func:`make_figures` writes them all. Times in
+s, states in the plant's units, u in the input's unit.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import os
-from typing import Any
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
-from matplotlib.backends.backend_agg import FigureCanvasAgg
-from matplotlib.figure import Figure
 
+from tuning.figure import new_figure, save_figure
 from tuning.paper.controller import MptscParams, build_tables, mptsc_closed_loop
 from tuning.paper.plant import DT, reference_sequence, time_grid
 from tuning.paper.study import Evaluation, PaperStudy
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 #: Fan figure (Fig. 2): number of inputs, horizon in s and the sample steps shown.
 FAN_INPUTS = 11
@@ -24,16 +29,16 @@ FAN_HORIZON = 0.5
 FAN_STEPS = (0, 40, 80)
 
 
-def _save(fig: Figure, path: str) -> str:
-    FigureCanvasAgg(fig)
-    fig.savefig(path, dpi=110)
-    return path
+def _figure(fig: Figure | None, figsize: tuple[float, float]) -> Figure:
+    fig = new_figure(fig, figsize)
+    fig.set_layout_engine("constrained")
+    return fig
 
 
-def plot_comparison(evaluation: Evaluation, path: str) -> str:
-    """x1, x2 and u of MPTSC and LQR over the sequence; the input grid as faint lines."""
+def plot_comparison(evaluation: Evaluation, path: str | Path | None = None, *, fig: Figure | None = None) -> Figure:
+    """x1, x2 and u of MPTSC and LQR over the sequence (three axes); the input grid as faint lines."""
     e = evaluation
-    fig = Figure(figsize=(9, 7.5), layout="constrained")
+    fig = _figure(fig, (9, 7.5))
     ax1, ax2, ax3 = fig.subplots(3, 1, sharex=True)
     ax1.plot(e.t, e.x_ref, color="0.5", ls="--", lw=1, label="x_ref")
     ax1.plot(e.t, e.x_lqr[:, 0], color="C0", lw=1.8, label="LQR")
@@ -51,10 +56,10 @@ def plot_comparison(evaluation: Evaluation, path: str) -> str:
     ax3.set_ylabel("u")
     ax3.set_xlabel("t in s")
     ax3.legend(loc="upper right", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=110, tight=False)
 
 
-def plot_fan(params: MptscParams, path: str) -> str:
+def plot_fan(params: MptscParams, path: str | Path | None = None, *, fig: Figure | None = None) -> Figure:
     """Predicted x1 of every input (11 inputs, t_p = 0.5 s) at three sample steps of the first
     reference step, the chosen one highlighted; the controller keeps the weights of ``params``."""
     fan = dataclasses.replace(params, t_p=FAN_HORIZON, n_points=round(FAN_HORIZON / DT),
@@ -63,7 +68,7 @@ def plot_fan(params: MptscParams, path: str) -> str:
     x, u = mptsc_closed_loop(tables)
     t = time_grid()
     refs = reference_sequence()
-    fig = Figure(figsize=(9, 5), layout="constrained")
+    fig = _figure(fig, (9, 5))
     ax = fig.subplots()
     last = FAN_STEPS[-1] + tables.gamma.shape[0]
     ax.plot(t[: last + 1], refs[: last + 1], color="0.5", ls="--", lw=1, label="x_ref")
@@ -83,14 +88,15 @@ def plot_fan(params: MptscParams, path: str) -> str:
     ax.set_ylabel("x1")
     ax.set_title(f"Predicted x1 trajectories: {FAN_INPUTS} inputs, t_p = {FAN_HORIZON} s")
     ax.legend(loc="lower right", fontsize=8)
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=110, tight=False)
 
 
-def plot_constrained(evaluation: Evaluation, path: str) -> str:
-    """x1, x2, x3 and u of the constrained run with its bounds |x2| <= 0.6, |x3| <= 3."""
+def plot_constrained(evaluation: Evaluation, path: str | Path | None = None, *,
+                     fig: Figure | None = None) -> Figure:
+    """x1, x2, x3 and u of the constrained run with its bounds |x2| <= 0.6, |x3| <= 3 (four axes)."""
     e = evaluation
     bounds = e.params.x_max
-    fig = Figure(figsize=(9, 9), layout="constrained")
+    fig = _figure(fig, (9, 9))
     axes = fig.subplots(4, 1, sharex=True)
     axes[0].plot(e.t, e.x_ref, color="0.5", ls="--", lw=1, label="x_ref")
     axes[0].plot(e.t, e.x_lqr[:, 0], color="C0", lw=1.2, alpha=0.6, label="LQR (unconstrained)")
@@ -113,14 +119,18 @@ def plot_constrained(evaluation: Evaluation, path: str) -> str:
     axes[3].step(e.t, e.u_mptsc, where="post", color="C3", lw=0.7)
     axes[3].set_ylabel("u")
     axes[3].set_xlabel("t in s")
-    return _save(fig, path)
+    return save_figure(fig, path, dpi=110, tight=False)
 
 
 def make_figures(study: PaperStudy, out_dir: str) -> list[str]:
     """Write every figure of ``study`` into ``out_dir``; returns the PNG paths."""
-    paths = [plot_comparison(e, os.path.join(out_dir, f"mptsc_vs_lqr_{e.n_inputs}.png"))
-             for e in study.evaluations]
+    paths = []
+    for e in study.evaluations:
+        paths.append(os.path.join(out_dir, f"mptsc_vs_lqr_{e.n_inputs}.png"))
+        plot_comparison(e, paths[-1])
     fan_source = max(study.evaluations, key=lambda e: e.n_inputs)
-    paths.append(plot_fan(fan_source.params, os.path.join(out_dir, "trajectory_fan.png")))
-    paths.append(plot_constrained(study.constrained, os.path.join(out_dir, "constrained.png")))
+    paths.append(os.path.join(out_dir, "trajectory_fan.png"))
+    plot_fan(fan_source.params, paths[-1])
+    paths.append(os.path.join(out_dir, "constrained.png"))
+    plot_constrained(study.constrained, paths[-1])
     return paths

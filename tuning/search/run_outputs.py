@@ -7,9 +7,11 @@ import csv
 import json
 from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
+from tuning.figure import new_figure, save_figure
 from tuning.pareto import feasible_mask
 from tuning.search.config import TuneConfig
 from tuning.search.evaluator import Candidate, Evaluator, SimulationEvaluator
@@ -22,7 +24,10 @@ from tuning.sim.metrics import METRIC_NAMES, OBJECTIVE_NAMES
 from tuning.sim.npz import save_npz
 from tuning.sim.scenarios import Perturbation, perturbations
 
-__all__ = ["finalize_run", "robustness", "write_traces"]
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
+
+__all__ = ["finalize_run", "plot_convergence", "plot_pareto", "robustness", "write_traces"]
 
 
 def _front_candidates(out: Path, problem: TuningProblem) -> list[Candidate]:
@@ -57,14 +62,14 @@ def write_traces(cfg: TuneConfig, out: Path, cands: list[Candidate],
     return paths
 
 
-def plot_pareto(out: Path, F_all: np.ndarray, G_all: np.ndarray, F_front: np.ndarray) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+def plot_pareto(F_all: np.ndarray, G_all: np.ndarray, F_front: np.ndarray, path: str | Path | None = None, *,
+                fig: Figure | None = None) -> Figure:
+    """Objectives of every evaluation, *F_all* (n, 3) with constraints *G_all* (n, m), and the
+    front *F_front* (k, 3): rise time against settling time and overshoot (two axes; times in s,
+    overshoot in %), without pyplot (:mod:`tuning.figure`); written to *path* when given."""
     feas = feasible_mask(G_all)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig = new_figure(fig, (10, 4))
+    axes = fig.subplots(1, 2)
     for ax, (a, b) in zip(axes, ((0, 1), (0, 2)), strict=True):
         ax.scatter(F_all[~feas, a], F_all[~feas, b], s=8, c="0.8", label="infeasible")
         ax.scatter(F_all[feas, a], F_all[feas, b], s=10, c="tab:blue", label="feasible")
@@ -73,26 +78,21 @@ def plot_pareto(out: Path, F_all: np.ndarray, G_all: np.ndarray, F_front: np.nda
         ax.set_xlabel(OBJECTIVE_NAMES[a])
         ax.set_ylabel(OBJECTIVE_NAMES[b])
     axes[0].legend(loc="best", fontsize=8)
-    fig.tight_layout()
-    fig.savefig(out / "pareto.png", dpi=90, metadata={"Software": None})
-    plt.close(fig)
+    return save_figure(fig, path)
 
 
-def plot_convergence(out: Path, gens: Sequence[Sequence[float]]) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, ax = plt.subplots(figsize=(6, 4))
+def plot_convergence(gens: Sequence[Sequence[float]], path: str | Path | None = None, *,
+                     fig: Figure | None = None) -> Figure:
+    """Archive hypervolume against the number of evaluations; *gens*: the store's generation
+    rows (generation, evaluations, hypervolume, ...). Without pyplot; written to *path* when given."""
+    fig = new_figure(fig, (6, 4))
+    ax = fig.subplots()
     if gens:
         g = np.array(gens, dtype=float)
         ax.plot(g[:, 1], g[:, 2], marker="o")
     ax.set_xlabel("evaluations")
     ax.set_ylabel("archive hypervolume")
-    fig.tight_layout()
-    fig.savefig(out / "convergence.png", dpi=90, metadata={"Software": None})
-    plt.close(fig)
+    return save_figure(fig, path)
 
 
 def robustness(cfg: TuneConfig, out: Path, cands: list[Candidate], evaluator: Evaluator) -> Path:
@@ -128,8 +128,8 @@ def finalize_run(cfg: TuneConfig, out: Path, problem: TuningProblem, evaluator: 
     store.close()
     cands = _front_candidates(out, problem)
     write_traces(cfg, out, cands)
-    plot_pareto(out, F, G, f_F)
-    plot_convergence(out, gens)
+    plot_pareto(F, G, f_F, out / "pareto.png")
+    plot_convergence(gens, out / "convergence.png")
     if cfg.robustness.enabled:
         robustness(cfg, out, cands, evaluator)
     (out / "summary.json").write_text(

@@ -12,10 +12,11 @@ from __future__ import annotations
 import csv
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from tuning.figure import new_figure, save_figure
 from tuning.search.config import TuneConfig, load_config
 from tuning.search.evaluator import Candidate, SimulationEvaluator
 from tuning.search.problem import TuningProblem, load_seed_params
@@ -23,6 +24,9 @@ from tuning.sim.config import Scenario
 from tuning.sim.measurement_mf4 import VALVE_UNITS, write_measurement
 from tuning.sim.metrics import METRIC_NAMES, MetricSettings, step_metrics
 from tuning.sim.npz import save_npz
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["SimulationResult", "simulate"]
 
@@ -143,15 +147,12 @@ def _write_traces(folder: Path, name: str, t: np.ndarray, sc: Scenario, x1: np.n
                         f"{aux[k]:.9g}", *[f"{v:.9g}" for v in xhat[k]]])
 
 
-def _plot(path: Path, t: np.ndarray, sc: Scenario, x: np.ndarray, y: np.ndarray, u: np.ndarray, aux: np.ndarray,
-          xhat: np.ndarray, aux_label: str) -> None:
-    """The four-panel PNG of one scenario (t in ms)."""
-    import matplotlib  # heavy, only when plotting
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(4, 1, figsize=(8, 9), sharex=True)
+def _plot(path: Path | None, t: np.ndarray, sc: Scenario, x: np.ndarray, y: np.ndarray, u: np.ndarray,
+          aux: np.ndarray, xhat: np.ndarray, aux_label: str, fig: Figure | None = None) -> Figure:
+    """The four-panel figure of one scenario against t [ms] (position, u, *aux*, x2), written
+    to *path* when given; drawn without pyplot (:mod:`tuning.figure`)."""
+    fig = new_figure(fig, (8, 9))
+    axes = fig.subplots(4, 1, sharex=True)
     axes[0].plot(t * 1e3, y, lw=0.6, color="0.6", label="measured x1")
     axes[0].plot(t * 1e3, x, lw=1.0, label="true x1")
     axes[0].plot(t * 1e3, np.full_like(t, sc.target), "k--", lw=0.8, label="reference")
@@ -169,6 +170,4 @@ def _plot(path: Path, t: np.ndarray, sc: Scenario, x: np.ndarray, y: np.ndarray,
     axes[3].legend(fontsize=7, loc="best")
     axes[3].set_xlabel("t [ms]")
     axes[0].set_title(sc.name or f"{sc.start} -> {sc.target}")
-    fig.tight_layout()
-    fig.savefig(path, dpi=80, metadata={"Software": None})
-    plt.close(fig)
+    return save_figure(fig, path, dpi=80)

@@ -89,14 +89,17 @@ def test_plot_data_equals_the_archive(run_dir, tmp_path):
 
     reader = RunReader(run_dir)
     archive = reader.archive()
-    drawn = plot_objectives(archive, tmp_path / "o.png")
-    np.testing.assert_array_equal(drawn["all"], archive.F)
+    fig = plot_objectives(archive, tmp_path / "o.png")
+    drawn = np.vstack([c.get_offsets() for c in fig.axes[0].collections[:2]])  # infeasible, feasible
+    np.testing.assert_array_equal(np.sort(drawn, axis=0), np.sort(archive.F[:, :2], axis=0))
     front_csv = {line.split(",")[0] for line in (run_dir / "front.csv").read_text().splitlines()[1:]}
-    assert set(drawn["front_ids"]) == front_csv
+    assert set(fig.axes[0].collections[2].get_gid().split(",")) == front_csv
     member = sorted(front_csv)[0]
-    steps = plot_step_responses(reader, [member], tmp_path / "s.png")
+    fig = plot_step_responses(reader, [member], tmp_path / "s.png")
+    n_scenarios = len(reader.scenario_names())
+    u_first = fig.axes[n_scenarios].get_lines()[0]  # row 2 (u) of column 1 (axes are row-major)
     with np.load(run_dir / "traces" / f"{member}.npz", allow_pickle=False) as raw:
-        np.testing.assert_array_equal(steps[member][reader.scenario_names()[0]]["u"], raw["u_0"])
+        np.testing.assert_array_equal(u_first.get_ydata(), raw["u_0"])
     done = mptsc("front", "plot", run_dir, "--out", tmp_path / "plots")
     assert done.returncode == 0, done.stderr
     assert all((tmp_path / "plots" / f"{n}.png").stat().st_size > 5000
