@@ -7,12 +7,19 @@ Model (Makarow et al., CCTA 2017, eq. (7) without the virtual integrator)::
 in *deviation* form around the operating point at which the identification trace started at
 rest (``x1 - x1_op`` driven by ``u - u_op``). Reading a model file needs nothing of the fitter
 (:mod:`plant_models.identification.fitting`).
+
+As a linear system (:meth:`LinearModelConfig.to_statespace`: ``scipy.signal.StateSpace``;
+:meth:`LinearModelConfig.to_control`: python-control's ``StateSpace``, the ``control`` extra):
+state [x1, x1', x1''] (:data:`STATE_NAMES`, companion form), input ``u - u_op`` [%], output
+``x1 - x1_op`` [% stroke], ``C = [1, 0, 0]``, ``D = 0``; continuous (t in s) or discretised by
+zero-order hold at ``sample_time_s``.
 """
 
 from __future__ import annotations
 
 import math
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 from pydantic import ConfigDict, Field, model_validator
@@ -22,7 +29,16 @@ from mptsc.config_io import StrictModel, load_toml, write_toml
 from mptsc.discretize import zoh
 from plant_models.errors import PlantModelError
 
-__all__ = ["LinearModelConfig", "load_linear_model", "save_linear_model", "simulate_linear_model"]
+if TYPE_CHECKING:
+    import control
+
+__all__ = ["INPUT_NAME", "OUTPUT_NAME", "STATE_NAMES", "LinearModelConfig", "load_linear_model", "save_linear_model",
+           "simulate_linear_model"]
+
+#: signal names of the model as a linear system (deviations from the operating point)
+STATE_NAMES = ("x1", "x1_dot", "x1_ddot")
+INPUT_NAME = "u"
+OUTPUT_NAME = "x1"
 
 
 class LinearModelConfig(StrictModel):
@@ -68,6 +84,41 @@ class LinearModelConfig(StrictModel):
             raise PlantModelError(f"dt must be finite and > 0, got {dt!r}")
         a, b = self.continuous_state_space()
         return _zoh(a, b, h)
+
+    def output_matrices(self) -> tuple[np.ndarray, np.ndarray]:
+        """The output x1 of the state: C float64 ``(1, 3)`` = [1, 0, 0], D float64 ``(1, 1)`` = 0."""
+        return np.array([[1.0, 0.0, 0.0]]), np.zeros((1, 1))
+
+    def to_statespace(self, discrete: bool = False) -> signal.StateSpace:
+        """The model as a ``scipy.signal.StateSpace`` (module doc: state, input, output).
+
+        ``discrete=False``: ``dx/dt = A x + B u`` (t in s); ``discrete=True``: the exact ZOH
+        discretisation at ``sample_time_s`` (``x[k+1] = Phi x[k] + Gamma u[k]``, ``dt`` set), the
+        same system :func:`simulate_linear_model` runs (its ``y[k]`` is this system's ``y[k+1]``
+        from rest)."""
+        a, b = self.discrete_state_space() if discrete else self.continuous_state_space()
+        c, d = self.output_matrices()
+        if discrete:
+            return signal.StateSpace(a, b, c, d, dt=self.sample_time_s)
+        return signal.StateSpace(a, b, c, d)
+
+    def to_control(self, discrete: bool = False) -> control.StateSpace:
+        """The model as a python-control ``StateSpace`` with named signals (input ``u``, output
+        ``x1``, states :data:`STATE_NAMES`; system name ``valve_<area>``), continuous or, with
+        ``discrete=True``, ZOH-discretised at ``sample_time_s`` (see :meth:`to_statespace`).
+
+        Raises:
+            ImportError: python-control is not installed (the ``control`` extra).
+        """
+        try:
+            import control  # optional heavy dependency: only this conversion needs it
+        except ImportError:
+            raise ImportError("to_control needs python-control: pip install 'mptsc[control]'") from None
+        a, b = self.discrete_state_space() if discrete else self.continuous_state_space()
+        c, d = self.output_matrices()
+        extra: dict[str, Any] = {"dt": self.sample_time_s} if discrete else {}
+        return control.ss(a, b, c, d, inputs=[INPUT_NAME], outputs=[OUTPUT_NAME], states=list(STATE_NAMES),
+                          name=f"valve_{self.area}", **extra)
 
     def poles(self) -> np.ndarray:
         """Continuous poles [1/s], complex ``(3,)``."""

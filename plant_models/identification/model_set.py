@@ -28,7 +28,7 @@ from __future__ import annotations
 
 from collections.abc import Iterable
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import Field, model_validator
 
@@ -37,6 +37,10 @@ from mptsc.errors import ConfigError
 from plant_models.errors import PlantModelError
 from plant_models.identification.model_file import LinearModelConfig
 from plant_models.identification.static_map import StaticMapConfig
+
+if TYPE_CHECKING:
+    import control
+    from scipy import signal
 
 __all__ = ["ModelSet", "ScheduleConfig", "load_model_set", "save_model_set", "scheduled_model"]
 
@@ -70,6 +74,16 @@ class ModelSet(StrictModel):
         if len(dt) != 1:
             raise PlantModelError(f"models: all need the same sample_time_s, got {sorted(dt)}")
         return self
+
+    def to_statespace(self, discrete: bool = False) -> list[signal.StateSpace]:
+        """One ``scipy.signal.StateSpace`` per model, in the order of ``models``
+        (:meth:`LinearModelConfig.to_statespace`; each in deviations around its own operating point)."""
+        return [m.to_statespace(discrete) for m in self.models]
+
+    def to_control(self, discrete: bool = False) -> list[control.StateSpace]:
+        """One python-control ``StateSpace`` per model, in the order of ``models``, named
+        ``valve_<area>`` (:meth:`LinearModelConfig.to_control`; needs the ``control`` extra)."""
+        return [m.to_control(discrete) for m in self.models]
 
 
 def scheduled_model(thresholds_percent: Iterable[float], x_ref: float, x1_hat: float) -> int:
