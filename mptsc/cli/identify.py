@@ -2,6 +2,8 @@
 [x1, x1', x1'']) from a recorded trace, or record one on the simulated valve first.
 
     mptsc identify --trace TRACE.npz --area small --out configs/my_model.toml
+    mptsc identify --trace rec.mf4 --signals u=Valve_cmd,x1=Spool_pos --raster 1e-4 --out model.toml
+    mptsc identify --trace rec.mat --signals u=meas.u,x1=meas.x1 --out model.toml
     mptsc identify --valve configs/valve_4wrpeh6.toml --area large --seed 1 --out model.toml
     mptsc identify --areas small,large --thresholds 40 --out configs/valve_models.toml
 
@@ -12,8 +14,12 @@ per sample by the remaining step |x_ref - x̂1| against ``--thresholds`` (% stro
 files are put together (``--models configs/valve_model_small.toml,configs/valve_model_large.toml
 --thresholds 40``, how configs/valve_models.toml was written).
 
-A thin wrapper over :mod:`plant_models.identification` (``record_identification_trace``,
-``identify_from_trace``, ``save_linear_model``).
+MF4 (asammdf, the ``mf4`` extra) and MATLAB .mat recordings (v7.3 needs h5py, the ``mat73``
+extra) name their channels with ``--signals``; channels at different rates are resampled onto
+``--raster`` seconds (default: the x1 channel's own raster); the sample time is printed.
+
+A thin wrapper over :mod:`plant_models.identification` (``read_recording``,
+``record_identification_trace``, ``identify_from_trace``, ``save_linear_model``).
 """
 
 from __future__ import annotations
@@ -28,10 +34,16 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser("identify", help="identify the linear valve model from a trace",
                               description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     src = p.add_mutually_exclusive_group()
-    src.add_argument("--trace", help="recorded trace (.npz or .csv with t, u, x1)")
+    src.add_argument("--trace", help="recorded trace: .npz or .csv with t, u, x1; .mf4 or .mat with --signals "
+                                     "(several, comma-separated, with --areas)")
     src.add_argument("--valve", default=None,
                      help="record a trace on the simulated valve with this config, a file or a shipped "
                           "config name (default: valve_4wrpeh6)")
+    p.add_argument("--signals", default=None, metavar="u=NAME,x1=NAME",
+                   help="channel (MF4) or variable (.mat; struct fields dotted, e.g. meas.x1) of the controller "
+                        "output u and the position x1 (default: u, x1)")
+    p.add_argument("--raster", type=float, default=None, metavar="S",
+                   help="resample the channels onto this sample time [s] (default: the x1 channel's own)")
     p.add_argument("--area", default="small", help="operating area label (simulated: small or large)")
     p.add_argument("--areas", default=None, metavar="A,B",
                    help="several areas: write a model set (one model each, in this order)")
@@ -52,13 +64,22 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from mptsc.shipped_configs import resolve_config
-    from plant_models.identification import identify_from_trace, record_identification_trace, save_linear_model
+    from plant_models.identification import (
+        identify_from_trace,
+        read_recording,
+        record_identification_trace,
+        save_linear_model,
+    )
 
+    if (args.signals or args.raster is not None) and not args.trace:
+        raise ValueError("--signals and --raster need --trace (a recorded .mf4 or .mat file)")
     if args.areas or args.models:
         return _run_set(args)
     if args.trace:
-        trace = args.trace
-        provenance = f"trace {args.trace}"
+        recording = read_recording(args.trace, args.signals, args.raster)
+        print(recording.summary())
+        trace = recording.trace
+        provenance = f"trace {args.trace}" + (f" (signals {args.signals})" if args.signals else "")
     else:
         valve = str(resolve_config(args.valve or DEFAULT_VALVE, what="--valve"))
         trace = record_identification_trace(valve, args.area, args.seed, pressure_bar=args.pressure_bar)
@@ -81,6 +102,7 @@ def _run_set(args: argparse.Namespace) -> int:
         identify_model_set,
         identify_static_map,
         load_linear_model,
+        read_recording,
         save_model_set,
     )
 
@@ -101,8 +123,11 @@ def _run_set(args: argparse.Namespace) -> int:
         files = args.trace.split(",")
         if len(files) != len(areas):
             raise ValueError(f"--trace: one trace per area ({len(areas)}), got {len(files)}")
-        model_set, reports = identify_model_set(dict(zip(areas, files, strict=True)), thresholds,
-                                                fit_fraction=args.fit_fraction, static_map=static_map)
+        recordings = [read_recording(f, args.signals, args.raster) for f in files]
+        for recording in recordings:
+            print(recording.summary())
+        model_set, reports = identify_model_set({a: r.trace for a, r in zip(areas, recordings, strict=True)},
+                                                thresholds, fit_fraction=args.fit_fraction, static_map=static_map)
         provenance = f"traces {args.trace}"
     else:
         model_set, reports = identify_model_set(None, thresholds, valve=valve, areas=areas, seed=args.seed,

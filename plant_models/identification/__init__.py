@@ -3,7 +3,9 @@
 Published (loaded lazily: reading a model file loads no fitter): model files
 (:class:`LinearModelConfig`, :func:`load_linear_model`, :func:`save_linear_model`,
 :func:`simulate_linear_model`), recording (:data:`AREAS`, :class:`AreaSpec`,
-:func:`record_identification_trace`, :func:`load_trace`), fitting (:func:`identify_from_trace`,
+:func:`record_identification_trace`, :func:`load_trace`; :func:`read_recording` reads npz, CSV,
+MF4 and MATLAB .mat recordings onto one raster as a :class:`Recording`, :func:`parse_signals`
+the channel names of ``--signals``), fitting (:func:`identify_from_trace`,
 :func:`nrmse_percent`), model sets scheduled by the remaining step (:class:`ModelSet`,
 :class:`ScheduleConfig`, :func:`load_model_set`, :func:`save_model_set`,
 :func:`identify_model_set`, :func:`identify_static_map`) and :func:`generate_default_models`.
@@ -28,6 +30,9 @@ _LAZY = {
     "AreaSpec": "plant_models.identification.recording",
     "load_trace": "plant_models.identification.recording",
     "record_identification_trace": "plant_models.identification.recording",
+    "read_recording": "plant_models.identification.recording",
+    "Recording": "plant_models.identification.trace_channels",
+    "parse_signals": "plant_models.identification.trace_channels",
     "ModelSet": "plant_models.identification.model_set",
     "ScheduleConfig": "plant_models.identification.model_set",
     "load_model_set": "plant_models.identification.model_set",
@@ -41,6 +46,7 @@ __all__ = [
     "AreaSpec",
     "LinearModelConfig",
     "ModelSet",
+    "Recording",
     "ScheduleConfig",
     "generate_default_models",
     "identify_from_trace",
@@ -50,6 +56,8 @@ __all__ = [
     "load_model_set",
     "load_trace",
     "nrmse_percent",
+    "parse_signals",
+    "read_recording",
     "record_identification_trace",
     "save_linear_model",
     "save_model_set",
@@ -67,7 +75,14 @@ if TYPE_CHECKING:  # pragma: no cover
     )
     from plant_models.identification.model_set import ModelSet, ScheduleConfig, load_model_set, save_model_set
     from plant_models.identification.multi_area import identify_model_set, identify_static_map
-    from plant_models.identification.recording import AREAS, AreaSpec, load_trace, record_identification_trace
+    from plant_models.identification.recording import (
+        AREAS,
+        AreaSpec,
+        load_trace,
+        read_recording,
+        record_identification_trace,
+    )
+    from plant_models.identification.trace_channels import Recording, parse_signals
 
 
 __getattr__, __dir__ = lazy_names(__name__, _LAZY, __all__)

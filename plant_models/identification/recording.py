@@ -1,5 +1,6 @@
 """Identification experiments on the simulated valve: closed-loop excitation per operating
-area, and reading recorded traces (npz / CSV).
+area, and reading recorded traces: npz / CSV here, MF4 (:mod:`.trace_mf4`) and MATLAB .mat
+(:mod:`.trace_mat`) with channels of their own names and rates (:func:`read_recording`).
 
 Sampling convention of a trace: ``u[k]`` is the controller output of sample k, ``x1[k]`` the
 position measured at the end of sample k (time ``t[k]``).
@@ -7,7 +8,7 @@ position measured at the end of sample k (time ``t[k]``).
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -15,11 +16,18 @@ from typing import Any
 import numpy as np
 
 from plant_models.errors import PlantModelError
+from plant_models.identification.trace_channels import Recording
+from plant_models.identification.trace_mat import read_mat_trace
+from plant_models.identification.trace_mf4 import read_mf4_trace
 from plant_models.reference_pid import simulate_closed_loop_pid
 from plant_models.valve_config import ValveConfig, load_valve_config
 from plant_models.valve_params import valve_param_vector
 
-__all__ = ["AREAS", "AreaSpec", "load_trace", "record_identification_trace", "record_static_map_trace"]
+__all__ = ["AREAS", "RECORDING_SUFFIXES", "AreaSpec", "load_trace", "read_recording", "record_identification_trace",
+           "record_static_map_trace"]
+
+#: file types a trace is read from (:func:`read_recording`)
+RECORDING_SUFFIXES = (".npz", ".csv", ".mf4", ".mat")
 
 
 @dataclass(frozen=True)
@@ -98,14 +106,48 @@ def record_identification_trace(
     return {"t": out["t"], "u": out["u"], "x1": out["y"], "x1_true": out["x1"], "r": r}
 
 
+def read_recording(path: str | Path, signals: str | Mapping[str, str] | None = None,
+                   raster_s: float | None = None) -> Recording:
+    """A recorded trace file on one raster, with its sample time (:class:`Recording`).
+
+    ``.npz`` / ``.csv``: the columns ``t``, ``u``, ``x1`` (already on one raster; *signals* and
+    *raster_s* must be None). ``.mf4`` (:func:`.trace_mf4.read_mf4_trace`) and ``.mat``
+    (:func:`.trace_mat.read_mat_trace`): the channels named by *signals* (``"u=NAME,x1=NAME"``
+    or a mapping; default ``u``, ``x1``), resampled onto *raster_s* [s] (default: ``x1``'s own
+    raster; :mod:`.trace_channels`).
+
+    Raises:
+        PlantModelError: unsupported file type, missing or bad channel (one line naming the file
+            and the channel), *signals* or *raster_s* given for npz/CSV.
+    """
+    p = Path(path)
+    suffix = p.suffix.lower()
+    if suffix == ".mf4":
+        return read_mf4_trace(p, signals, raster_s)
+    if suffix == ".mat":
+        return read_mat_trace(p, signals, raster_s)
+    if suffix not in RECORDING_SUFFIXES:
+        raise PlantModelError(f"{p}: unsupported trace file type {p.suffix!r} (use {', '.join(RECORDING_SUFFIXES)})")
+    if signals is not None or raster_s is not None:
+        raise PlantModelError(f"{p}: --signals and --raster are for .mf4 and .mat recordings; "
+                              f"{suffix} traces have the columns t, u, x1 on one raster")
+    trace = load_trace(p)
+    steps = np.diff(trace["t"])
+    dt = float(np.median(steps)) if steps.size else float("nan")
+    return Recording(trace=trace, sample_time_s=dt, source=str(p))
+
+
 def load_trace(trace: dict[str, Any] | str | Path) -> dict[str, np.ndarray]:
-    """``t``, ``u``, ``x1`` (float64, equal length, finite) of a trace dict or npz/CSV file.
+    """``t``, ``u``, ``x1`` (float64, equal length, finite) of a trace dict or npz/CSV file
+    (an ``.mf4`` / ``.mat`` file: its channels ``u`` and ``x1``, see :func:`read_recording`).
 
     Raises:
         ValueError: unsupported file, missing or non-finite column (named).
     """
     if isinstance(trace, (str, Path)):
         p = Path(trace)
+        if p.suffix.lower() in (".mf4", ".mat"):
+            return read_recording(p).trace
         if p.suffix == ".npz":
             with np.load(p) as z:
                 data = {k: z[k] for k in z.files}
@@ -113,7 +155,7 @@ def load_trace(trace: dict[str, Any] | str | Path) -> dict[str, np.ndarray]:
             arr = np.genfromtxt(p, delimiter=",", names=True)
             data = {k: arr[k] for k in arr.dtype.names or ()}
         else:
-            raise PlantModelError(f"trace: unsupported file type {p.suffix!r} (use .npz or .csv)")
+            raise PlantModelError(f"trace: unsupported file type {p.suffix!r} (use {', '.join(RECORDING_SUFFIXES)})")
     elif isinstance(trace, dict):
         data = trace
     else:
