@@ -4,12 +4,16 @@
 campaign config) exactly as ``mptsc bench serve`` does (:func:`hil.config.emulator.load_emulator_config`;
 a plain tuning config gets the default ``[bench]``, :func:`load_bench_config`),
 takes the controller set-up from the same tuning pieces the emulator runs
-(:class:`tuning.sim.sim_model.SimModel`: controller model - every local model of a model set with
-its schedule thresholds -, input-rate form, input set, bounds, observer gain) and writes
+(:class:`tuning.sim.sim_model.SimModel`) and writes
 
 * ``bench_config.h`` - dimensions and switches (``BCFG_*`` macros), and
-* ``bench_config_data.h`` - the initializer of ``bench_cfg`` (local models and schedule, observer
-  gain, input set, bounds, scenario table, limits, base id, config hash, DBC hash),
+* ``bench_config_data.h`` - the initializer of ``bench_cfg``: the loop part (``.loop``, the
+  shared controller unit's ``mptsc_loop_t``) written field by field from the tuple the
+  simulation and the emulators run, :func:`tuning.sim.closed_loop.loop_constants` with the
+  bench's limits (:func:`mptsc.c_unit.loop_initializer`); the candidate set and box
+  (``.set``); what the bench builds its tables from at START (controller models, ramp points,
+  weights); the scenario table with each reference's static-map feed-forward; base id, config
+  hash, DBC hash,
 
 with every double as a C99 hexadecimal literal (exact). The IDENT hashes are
 :func:`hil.config.ident.ident_config_hash` of the resolved config and :func:`hil.protocol.codec.dbc_hash`,
@@ -18,29 +22,29 @@ so a host with the same campaign config accepts the C bench.
 :func:`unsupported_options` lists what the C bench cannot run (the build refuses those
 configs with that list): controller kinds other than the MPTSC, the observer switched off (a
 real bench measures only x1), decision variables other than the five PARAM_* values, and any
-controller/observer/model option the C code does not know that is set to a non-default value
-(e.g. ``controller.static_map_feedforward``).
+controller/observer/model option set to a non-default value that neither the shipped loop
+(:data:`mptsc.loop.LOOP_OPTIONS`) nor the experiment runner (:data:`RUNNER_OPTIONS`) carries.
 """
 
 from __future__ import annotations
 
-import math
 from collections.abc import Iterable
 from pathlib import Path
 from typing import SupportsInt
 
 import numpy as np
-import numpy.typing as npt
 from pydantic import BaseModel
 
 from hil.config.emulator import EmulatorConfig, load_emulator_config
 from hil.config.ident import ident_config_hash
 from hil.protocol.codec import dbc_hash
+from mptsc.c_unit import c_literal, c_values, loop_initializer, set_initializer
 from mptsc.config_io import read_toml
 from mptsc.input_rate import input_rate_form
 from mptsc.loop import LOOP_OPTIONS
 from plant_models.valve_params import P_NOISE_PCT
 from tuning.search.config import TuneConfig, load_config
+from tuning.sim.closed_loop import feedforward, loop_constants
 from tuning.sim.sim_model import SimModel
 
 #: largest augmented exponent the C expm takes (MPTSC_EXPM_MAX in include/mptsc_c.h)
@@ -50,6 +54,11 @@ MAX_MODELS = 8
 #: the decision variables a bench receives over CAN (PARAM_*)
 BENCH_DECISIONS = frozenset({"q11", "q22", "zeta", "lambda", "t_p"})
 #: top-level sections that do not change what the bench runs (host side only) or are covered above
+#: options the C experiment runner carries beside the loop: the static-map feed-forward of each
+#: scenario's start and target is computed here (tuning.sim.closed_loop.feedforward) into the
+#: scenario table, and the runner hands it to mptsc_loop_step (the exported header has no
+#: scenario table, so the export does not carry it)
+RUNNER_OPTIONS: dict[str, frozenset[str]] = {"controller": frozenset({"static_map_feedforward"})}
 KNOWN_SECTIONS = frozenset({"run", "plant", "model", "controller", "observer", "decision", "scenarios",
                             "metrics", "constraints", "objectives", "algorithm", "parallel", "robustness"})
 
@@ -72,7 +81,8 @@ def unsupported_options(tcfg: TuneConfig) -> list[str]:
         why.append(f"controller.kind = {tcfg.controller.kind!r} (the C bench runs the MPTSC)")
     if not tcfg.observer.enabled:
         why.append("observer.enabled = false (a bench measures x1 only; the C bench needs the observer)")
-    for section, known in LOOP_OPTIONS.items():  # the options the shipped loop carries
+    for section, loop_known in LOOP_OPTIONS.items():  # the options the shipped loop carries
+        known = loop_known | RUNNER_OPTIONS.get(section, frozenset())
         model = getattr(tcfg, section)
         for name in type(model).model_fields:
             if name not in known and _non_default(model, name):
@@ -84,22 +94,6 @@ def unsupported_options(tcfg: TuneConfig) -> list[str]:
     if extra:
         why.append(f"decision variables {extra} (a bench receives only {sorted(BENCH_DECISIONS)})")
     return why
-
-
-def _hex(value: float) -> str:
-    v = float(value)
-    if math.isnan(v):
-        raise ValueError("bench config: NaN in a table")
-    if math.isinf(v):
-        return "HUGE_VAL" if v > 0 else "-HUGE_VAL"
-    return v.hex()
-
-
-def _array(values: npt.ArrayLike) -> str:
-    a = np.asarray(values, dtype=float)
-    if a.ndim == 1:
-        return "{" + ", ".join(_hex(v) for v in a) + "}"
-    return "{" + ", ".join(_array(row) for row in a) + "}"
 
 
 def _int_array(values: Iterable[SupportsInt]) -> str:
@@ -136,48 +130,45 @@ def bench_c_sources(config_path: str | Path) -> dict[str, str]:
     if s.n_models > MAX_MODELS:
         raise UnsupportedConfig(f"{config_path}: model.source = {tcfg.model.source!r} holds {s.n_models} local "
                                 f"models; the C bench takes at most {MAX_MODELS} (BENCH_MAX_MODELS)")
-    pc = s.ctrl_A.shape[0]
+    # the tuple the simulation and the emulators run, with this bench's limits
+    const = loop_constants(s, settings.position_limit_percent, settings.current_limit_A)
+    pc = const.target.shape[1]
     pm = s.model_A.shape[0]
-    po = s.obs_Phi.shape[0]
     if pc + 1 > EXPM_MAX:
         raise UnsupportedConfig(f"{config_path}: {pc} controller states; the C bench takes at most {EXPM_MAX - 1}")
+    if pm != (pc - 1 if const.input_rate else pc):
+        raise UnsupportedConfig(f"{config_path}: model of {pm} states does not fit the controller's {pc}")
     table = sim.scenario_table()
     steps = [sim.n_steps(sc) for sc in table]
-    noise = 0.0
-    if settings.sensor_noise:
-        noise = float(sim.plant_params(table[0])[1 if sim.plant.kind == "linear" else P_NOISE_PCT])
-    u_ss_gain = float(input_rate_form(s.model_A, s.model_B).equilibrium(1.0)[-1])
     chash = ident_config_hash(tcfg, settings)
     dhash = dbc_hash()
     head = (f"/* Generated by `mptsc export --format bench-c --config {config_path}`; do not edit.\n"
             f" * config hash 0x{chash:08X}, DBC hash 0x{dhash:08X}. */\n")
     macros = {
-        "BCFG_PC": pc, "BCFG_PO": po, "BCFG_NP": s.n_points, "BCFG_NU": s.inputs.size,
-        "BCFG_M": s.active.size, "BCFG_N_MODELS": s.n_models, "BCFG_N_SCEN": len(table), "BCFG_MAX_SAMPLES": max(steps),
-        "BCFG_INPUT_RATE": int(bool(s.input_rate)), "BCFG_PREDICTION_EULER": int(s.prediction == "euler"),
-        "BCFG_BASE_ID": f"0x{ecfg.base_id:03X}", "BCFG_CONFIG_HASH": f"0x{chash:08X}u",
-        "BCFG_DBC_HASH": f"0x{dhash:08X}u",
-        "BCFG_ADAPTIVE": int(s.pattern[0] > 0), "BCFG_SHIFT_BOUNDS": int(bool(s.shift_bounds)),
+        "BCFG_PC": pc, "BCFG_PO": const.obs_phi.shape[0], "BCFG_NP": s.n_points, "BCFG_NU": s.inputs.size,
+        "BCFG_M": s.active.size, "BCFG_N_MODELS": const.target.shape[0], "BCFG_N_SCEN": len(table),
+        "BCFG_MAX_SAMPLES": max(steps), "BCFG_INPUT_RATE": int(const.input_rate),
+        "BCFG_PREDICTION_EULER": int(s.prediction == "euler"), "BCFG_BASE_ID": f"0x{ecfg.base_id:03X}",
+        "BCFG_CONFIG_HASH": f"0x{chash:08X}u", "BCFG_DBC_HASH": f"0x{dhash:08X}u",
+        "BCFG_ADAPTIVE": int(const.pattern[0] > 0), "BCFG_SHIFT_BOUNDS": int(const.shift_bounds),
     }
     header = head + "#ifndef BENCH_CONFIG_H\n#define BENCH_CONFIG_H\n" + "".join(
         f"#define {k} {v}\n" for k, v in macros.items()) + "#endif\n"
-    if pm != (pc - 1 if s.input_rate else pc):
-        raise UnsupportedConfig(f"{config_path}: model of {pm} states does not fit the controller's {pc}")
+    noise = 0.0
+    if settings.sensor_noise:
+        noise = float(sim.plant_params(table[0])[1 if sim.plant.kind == "linear" else P_NOISE_PCT])
+    starts = np.array([sc.start for sc in table], dtype=float)
+    targets = np.array([sc.target for sc in table], dtype=float)
     fields = {
-        "ctrl_A": _array(np.array([A for A, _ in s.ctrl_models])),
-        "ctrl_B": _array(np.array([B for _, B in s.ctrl_models])),
-        "thresholds": _array(s.thresholds if s.thresholds.size else np.zeros(1)),  # C: no empty arrays
-        "inputs": _array(s.inputs), "pattern": _array(s.pattern),
-        "x_min": _array(s.x_min), "x_max": _array(s.x_max), "eq1": _array(s.eq1_set),
-        "ramp_points": _int_array(s.ramp_points),
-        "q_diag": _array(s.q_diag), "active": _int_array(s.active), "r": _hex(s.r),
-        "u_min": _hex(s.u_min), "u_max": _hex(s.u_max), "x_op": _hex(s.x_op), "u_op": _hex(s.u_op),
-        "dt": _hex(s.dt), "u_ss_gain": _hex(u_ss_gain), "obs_Phi": _array(s.obs_Phi),
-        "obs_Gamma": _array(s.obs_Gamma), "obs_L": _array(s.obs_L), "model_A": _array(s.model_A),
-        "model_B": _array(s.model_B), "sc_start": _array([sc.start for sc in table]),
-        "sc_target": _array([sc.target for sc in table]), "sc_steps": _int_array(steps),
-        "n_pre": str(sim.pre_roll_steps()), "position_limit": _hex(settings.position_limit_percent),
-        "current_limit": _hex(settings.current_limit_A), "sim_noise_std": _hex(noise),
+        "ctrl_A": c_values(np.array([A for A, _ in s.ctrl_models])),
+        "ctrl_B": c_values(np.array([B for _, B in s.ctrl_models])),
+        "loop": loop_initializer(const), "set": set_initializer(s.inputs, s.x_min, s.x_max),
+        "ramp_points": _int_array(s.ramp_points), "q_diag": c_values(s.q_diag), "active": _int_array(s.active),
+        "r": c_literal(s.r), "u_ss_gain": c_literal(float(input_rate_form(s.model_A, s.model_B).equilibrium(1.0)[-1])),
+        "model_A": c_values(s.model_A), "model_B": c_values(s.model_B),
+        "sc_start": c_values(starts), "sc_target": c_values(targets),
+        "sc_ff_start": c_values(feedforward(s, starts)), "sc_ff_target": c_values(feedforward(s, targets)),
+        "sc_steps": _int_array(steps), "n_pre": str(sim.pre_roll_steps()), "sim_noise_std": c_literal(noise),
         "config_hash": f"0x{chash:08X}u", "dbc_hash": f"0x{dhash:08X}u", "base_id": f"0x{ecfg.base_id:03X}",
     }
     names = ", ".join(f"{i}: {sc.name or '?'} {sc.start:g} -> {sc.target:g} % ({n} samples)"

@@ -78,18 +78,23 @@ def load(build: str, step: str = "double", config: Path = DEFAULT_CONFIG) -> C.C
     lib.mptsc_expm.argtypes = [C.c_int, P, P]
     lib.mptsc_zoh.argtypes = [C.c_int, P, P, C.c_double, P, P]
     lib.mptsc_build_tables.argtypes = [P, C.c_int] + [C.c_double] * 5
-    lib.mptsc_schedule.argtypes = [C.c_double, C.c_double]
-    lib.mptsc_select.argtypes = [P, P, P, P]
     lib.mptsc_table_copy.argtypes = [P, C.c_int, P, C.c_int]
-    # the controller half of one sample (mptsc_c.h): constants, tables, state, y, ref, ff
-    lib.mptsc_schedule_in.argtypes = [P, C.c_int, C.c_double, C.c_double]
-    lib.mptsc_loop_sizeof.restype = C.c_size_t
-    lib.mptsc_loop_state_sizeof.restype = C.c_size_t
-    lib.mptsc_loop_from_cfg.argtypes = [P]
+    # the shared controller unit (mptsc/c/mptsc_ctrl.h; the loop in double on the bench)
+    lib.mptsc_select.argtypes = [P, P, P, P, P]
+    lib.mptsc_schedule.argtypes = [P, C.c_int, C.c_double, C.c_double]
+    lib.mptsc_bench_schedule.argtypes = [C.c_double, C.c_double]
+    lib.mptsc_tables_load.argtypes = [P, P]
+    lib.mptsc_candidates_init.argtypes = [P, P]
     lib.mptsc_loop_check.argtypes = [P]
-    lib.mptsc_loop_begin.argtypes = [P, P, C.c_double, C.c_double, C.c_double]
+    lib.mptsc_loop_begin.argtypes = [P, P, P, C.c_double, C.c_double, C.c_double]
     lib.mptsc_loop_step.argtypes = [P, P, P, C.c_double, C.c_double, C.c_double]
     lib.mptsc_loop_step.restype = C.c_double
+    lib.mptsc_state_peek.argtypes = [P, P]
+    lib.mptsc_bench_loop.restype = P
+    lib.mptsc_bench_set.restype = P
+    for name in ("mptsc_tables_sizeof", "mptsc_work_sizeof", "mptsc_loop_sizeof", "mptsc_loop_state_sizeof",
+                 "mptsc_candidates_sizeof"):
+        getattr(lib, name).restype = C.c_size_t
     lib.bench_counters.restype = C.POINTER(Counters)
     lib.bench_counters.argtypes = [P]
     lib.bench_status.argtypes = [P, P]

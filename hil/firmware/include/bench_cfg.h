@@ -11,6 +11,7 @@
 #include <stdint.h>
 
 #include "bench_config.h"
+#include "mptsc_ctrl.h"
 
 #define BCFG_PM (BCFG_PC - (BCFG_INPUT_RATE ? 1 : 0)) /* model states */
 #define BCFG_NE (BCFG_PC + 1)                         /* augmented size of the ZOH exponent */
@@ -28,33 +29,33 @@
 #if BCFG_N_MODELS < 1 || BCFG_N_MODELS > BENCH_MAX_MODELS
 #error "BCFG_N_MODELS must be within 1 .. BENCH_MAX_MODELS"
 #endif
-#define BCFG_N_THRESH (BCFG_N_MODELS > 1 ? BCFG_N_MODELS - 1 : 1) /* C has no empty arrays */
 
 typedef struct bench_cfg {
     /* controller model of each local model (input-rate form if BCFG_INPUT_RATE) */
     double ctrl_A[BCFG_N_MODELS][BCFG_PC][BCFG_PC];
     double ctrl_B[BCFG_N_MODELS][BCFG_PC];
-    double thresholds[BCFG_N_THRESH]; /* schedule [% stroke], ascending (unused with one model) */
-    double inputs[BCFG_NU];          /* candidate inputs (v in %/s, or u in %); adaptive: at rest */
-    double pattern[5];               /* adaptive set [n_coarse, step, lo, hi, ratio] (BCFG_ADAPTIVE) */
-    double x_min[BCFG_PC], x_max[BCFG_PC]; /* state box, +-HUGE_VAL where unbounded */
-    double eq1[BCFG_N_MODELS][BCFG_PC]; /* equilibrium per unit x1 ([x, u_ss]) of each model */
+    /* the shared controller unit's constants (mptsc/c/mptsc_ctrl.h), generated from the
+     * tuple the simulation and the emulators run (tuning.sim.closed_loop.loop_constants with
+     * the bench's limits): observer, target direction of each model (x_f = (ref - x_op)
+     * target[m]; model 0's also the sim port's equilibrium), schedule, adaptive pattern,
+     * operating point, input bounds, dt, switches and limits */
+    mptsc_loop_t loop;
+    mptsc_set_t set;                 /* candidates at rest (v in %/s, or u in %), state box */
     /* controller.ramp_points of each model: a candidate rate acts for the first n prediction
      * points, then the input is held (mptsc.prediction.ramp_then_hold); 0: the whole horizon */
     int ramp_points[BCFG_N_MODELS];
     double q_diag[BCFG_PC];          /* Q diagonal; entries 0 and 1 replaced by q11, q22 */
     int active[BCFG_M];              /* rows of the weight factor F */
-    double r, u_min, u_max, x_op, u_op, dt;
+    double r;
     double u_ss_gain;                /* steady-state input per unit x1 (model 0) */
-    double obs_Phi[BCFG_PO][BCFG_PO]; /* Luenberger observer (predictor form, host-computed) */
-    double obs_Gamma[BCFG_PO];
-    double obs_L[BCFG_PO];
     double model_A[BCFG_PM][BCFG_PM]; /* identified model 0 (deviation form), sim port plant */
     double model_B[BCFG_PM];
     double sc_start[BCFG_N_SCEN], sc_target[BCFG_N_SCEN]; /* scenario table [%] */
+    /* the static-map feed-forward at each scenario's start and target [%] (0 without
+     * controller.static_map_feedforward; tuning.sim.closed_loop.feedforward) */
+    double sc_ff_start[BCFG_N_SCEN], sc_ff_target[BCFG_N_SCEN];
     int32_t sc_steps[BCFG_N_SCEN];   /* recorded samples per scenario */
     int32_t n_pre;                   /* pre-roll samples (reference = start, not recorded) */
-    double position_limit, current_limit; /* [%], [A] */
     double sim_noise_std;            /* sim port sensor noise [%] (0 = off) */
     uint32_t config_hash, dbc_hash;
     uint16_t base_id;

@@ -54,7 +54,7 @@ typedef struct experiment {
     int status;                           /* enum experiment_status */
     int32_t scenario, k, n_total;         /* scenario index, sample, samples incl. pre-roll */
     double start, target;                 /* [%] */
-    mptsc_loop_t loop;                    /* the loop constants (mptsc_loop_from_cfg) */
+    double ff_start, ff_target;           /* the feed-forward at start and target [%] */
     mptsc_loop_state_t ls;                /* observer, input, previous candidate, model */
     mptsc_tables_t tables[BCFG_N_MODELS]; /* one table set per local model (built by begin) */
     experiment_result_t result;

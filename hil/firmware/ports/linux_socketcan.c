@@ -192,7 +192,7 @@ int main(int argc, char **argv)
     printf("bench serving on socketcan channel '%s': base id 0x%03lX, config hash 0x%08X, DBC hash 0x%08X, "
            "boot counter %ld, %s (C bench, sim plant, step in %s)\n",
            channel, base_id, (unsigned)bench_cfg.config_hash, (unsigned)bench_cfg.dbc_hash, boot,
-           realtime ? "realtime" : "as fast as possible", sizeof(real_t) == 4 ? "float32" : "double");
+           realtime ? "realtime" : "as fast as possible", sizeof(mptsc_real_t) == 4 ? "float32" : "double");
     fflush(stdout);
     if (duration >= 0) t_end = clock_us(NULL) + (uint64_t)(duration * 1e6);
     clock_gettime(CLOCK_MONOTONIC, &next);

@@ -32,20 +32,20 @@ int sim_plant_init(sim_plant_t *p, double noise_std, uint64_t seed)
     memset(p, 0, sizeof *p);
     p->noise_std = noise_std > 0.0 ? noise_std : 0.0;
     p->rng = seed ? seed : 0x9E3779B97F4A7C15ull;
-    p->y = bench_cfg.x_op;
-    return mptsc_zoh(BCFG_PM, &bench_cfg.model_A[0][0], bench_cfg.model_B, bench_cfg.dt, &p->Phi[0][0], p->Gamma);
+    p->y = bench_cfg.loop.x_op;
+    return mptsc_zoh(BCFG_PM, &bench_cfg.model_A[0][0], bench_cfg.model_B, bench_cfg.loop.dt, &p->Phi[0][0], p->Gamma);
 }
 
 int sim_plant_begin(void *ctx, double start, double *u_hold)
 {
     sim_plant_t *p = (sim_plant_t *)ctx;
-    double d = start - bench_cfg.x_op;
+    double d = start - bench_cfg.loop.x_op;
     int i;
-    /* at rest at start: the model equilibrium (model 0's eq1 holds x per unit x1 first) */
-    for (i = 0; i < BCFG_PM; ++i) p->s[i] = d * bench_cfg.eq1[0][i];
+    /* at rest at start: the model equilibrium (model 0's target direction holds x per unit x1 first) */
+    for (i = 0; i < BCFG_PM; ++i) p->s[i] = d * bench_cfg.loop.target[0][i];
     p->safe = 0;
-    p->y = bench_cfg.x_op + p->s[0];
-    *u_hold = bench_cfg.u_op + bench_cfg.u_ss_gain * d;
+    p->y = bench_cfg.loop.x_op + p->s[0];
+    *u_hold = bench_cfg.loop.u_op + bench_cfg.u_ss_gain * d;
     return 0;
 }
 
@@ -55,7 +55,7 @@ double sim_plant_current(void *ctx) { (void)ctx; return 0.0; }
 void sim_plant_write(void *ctx, double u)
 {
     sim_plant_t *p = (sim_plant_t *)ctx;
-    double next[BCFG_PM], du = (p->safe ? 0.0 : u) - bench_cfg.u_op;
+    double next[BCFG_PM], du = (p->safe ? 0.0 : u) - bench_cfg.loop.u_op;
     int i, k;
     for (i = 0; i < BCFG_PM; ++i) {
         double s = p->Gamma[i] * du;
@@ -63,7 +63,7 @@ void sim_plant_write(void *ctx, double u)
         next[i] = s;
     }
     for (i = 0; i < BCFG_PM; ++i) p->s[i] = next[i];
-    p->y = bench_cfg.x_op + p->s[0];
+    p->y = bench_cfg.loop.x_op + p->s[0];
     if (p->noise_std > 0.0) p->y += p->noise_std * gauss(p);
 }
 

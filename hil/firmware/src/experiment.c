@@ -12,7 +12,6 @@ void experiment_init(experiment_t *e, const bench_hal_t *hal)
     memset(e, 0, sizeof *e);
     e->hal = hal;
     e->status = EXP_IDLE;
-    mptsc_loop_from_cfg(&e->loop);
 }
 
 int experiment_begin(experiment_t *e, const experiment_params_t *p, uint32_t scenario)
@@ -21,7 +20,7 @@ int experiment_begin(experiment_t *e, const experiment_params_t *p, uint32_t sce
     int i;
     if (scenario >= (uint32_t)BCFG_N_SCEN) return -1;
     if (bench_cfg.sc_steps[scenario] > BCFG_MAX_SAMPLES) return -1;
-    if (mptsc_loop_check(&e->loop) != 0) return -1;
+    if (mptsc_loop_check(&bench_cfg.loop) != 0) return -1;
     /* every local model's tables (tuning.sim.sim_model.SimModel.prepare refuses the candidate
      * if any of them is not finite) */
     for (i = 0; i < BCFG_N_MODELS; ++i)
@@ -30,7 +29,9 @@ int experiment_begin(experiment_t *e, const experiment_params_t *p, uint32_t sce
     e->scenario = (int32_t)scenario;
     e->start = bench_cfg.sc_start[scenario];
     e->target = bench_cfg.sc_target[scenario];
-    mptsc_loop_begin(&e->loop, &e->ls, e->start, u0, 0.0); /* the C bench has no feed-forward */
+    e->ff_start = bench_cfg.sc_ff_start[scenario];
+    e->ff_target = bench_cfg.sc_ff_target[scenario];
+    mptsc_loop_begin(&bench_cfg.loop, &bench_cfg.set, &e->ls, e->start, u0, e->ff_start);
     e->k = 0;
     e->n_total = bench_cfg.n_pre + bench_cfg.sc_steps[scenario];
     e->result.outcome = OUT_COMPLETE;
@@ -60,14 +61,15 @@ static int store(uint8_t *p, double value, double scale)
 int experiment_sample(experiment_t *e)
 {
     const bench_hal_t *h = e->hal;
-    double ref, y, a, u;
+    double ref, ff, y, a, u;
     int32_t j;
     int limit = LIM_NONE;
     if (e->status != EXP_RUNNING) return e->status;
     ref = e->k < bench_cfg.n_pre ? e->start : e->target;
+    ff = e->k < bench_cfg.n_pre ? e->ff_start : e->ff_target;
     y = h->read_position(h->ctx);
     a = h->read_current(h->ctx);
-    u = mptsc_loop_step(&e->loop, e->tables, &e->ls, y, ref, 0.0);
+    u = mptsc_loop_step(&bench_cfg.loop, e->tables, &e->ls, y, ref, ff);
     j = e->k - bench_cfg.n_pre;
     if (j >= 0) {
         uint8_t *p = e->record + EXPERIMENT_SAMPLE_BYTES * j;
@@ -75,8 +77,8 @@ int experiment_sample(experiment_t *e)
             e->result.record_fault = 1; /* must not clip silently */
         e->result.n_rec = j + 1;
     }
-    if (!(fabs(y) <= bench_cfg.position_limit)) limit = LIM_POSITION;
-    else if (!(fabs(a) <= bench_cfg.current_limit)) limit = LIM_CURRENT;
+    if (!(fabs(y) <= bench_cfg.loop.position_limit)) limit = LIM_POSITION;
+    else if (!(fabs(a) <= bench_cfg.loop.current_limit)) limit = LIM_CURRENT;
     if (limit != LIM_NONE) {
         stop(e, OUT_LIMIT_ABORT, limit);
         return e->status;

@@ -1,9 +1,10 @@
 """The C bench's arithmetic against the Python reference (ctypes on the shared build, no bus):
 CRC-32 vs zlib, expm vs scipy, the START-time tables vs tuning's candidate_tables, and the
-chosen input vs mptsc.kernel.select_index (double: identical; float32: within the export
-check's tolerance of mptsc.export.float32_choice) - for the one-model bench config and for a
-config with two scheduled local models (configs/valve_sim.toml), whose schedule (mptsc_schedule)
-must pick the documented model."""
+chosen input of the shared unit's step (mptsc/c/mptsc_ctrl.c) vs mptsc.kernel.select_index
+(double build: identical) and vs its float32 mirror mptsc.c_mirror.select (float32 build:
+identical) - for the one-model bench config and for a config with two scheduled local models
+(configs/valve_sim.toml), whose schedule must pick the documented model. The whole loop sample
+(mptsc_loop_step) against the Python loop: test_firmware_loop.py."""
 
 from __future__ import annotations
 
@@ -16,16 +17,13 @@ from scipy.linalg import expm
 
 from hil.bench.firmware_config import load_bench_config
 from hil.protocol.params import BenchParams
-from mptsc.export import float32_choice, float32_tables
+from mptsc import c_mirror
 from mptsc.kernel import ControllerTables, make_workspace, select_index
 from mptsc.loop import schedule_index
 from plant_models.identification.model_set import scheduled_model
 from tests.hil.firmware_lib import DEFAULT_CONFIG, ONE_MODEL_CONFIG, TWO_MODEL_CONFIG, load
 from tuning.sim.closed_loop import candidate_tables
 from tuning.sim.sim_model import SimModel
-
-#: the export check's default --max-mismatch
-MAX_F32_MISMATCH = 0.01
 
 
 @pytest.fixture(scope="module")
@@ -99,6 +97,20 @@ def _c_tables(lib, prm: dict, model: int = 0) -> C.Array:
     buf = C.create_string_buffer(lib.mptsc_tables_sizeof())
     assert lib.mptsc_build_tables(buf, model, prm["q11"], prm["q22"], prm["zeta"], prm["lambda"], prm["t_p"]) == 0
     return buf
+
+
+def _candidates(lib) -> C.Array:
+    """The compiled-in candidate set at rest and its box (mptsc_candidates_init)."""
+    buf = C.create_string_buffer(lib.mptsc_candidates_sizeof())
+    lib.mptsc_candidates_init(buf, lib.mptsc_bench_set())
+    return buf
+
+
+def _mirror_choice(tables: ControllerTables, z: np.ndarray, x_f: np.ndarray) -> int:
+    """The float32 step's choice (mptsc.c_mirror in the C bench's step precision) at z, x_f."""
+    t32 = c_mirror.step_tables(tables, np.float32)
+    cand = c_mirror.candidates(tables.inputs, tables.x_min, tables.x_max, np.float32)
+    return c_mirror.select(t32, cand, z.astype(np.float32), x_f.astype(np.float32))
 
 
 def _copy(lib, buf, which: int, shape: tuple[int, ...]) -> np.ndarray:
@@ -216,6 +228,7 @@ def test_step_in_double_chooses_the_kernels_index(lib, setup) -> None:
     rng = np.random.default_rng(3)
     n_p, pc, m = setup.n_points, setup.ctrl_A.shape[0], setup.active.size
     work_c = C.create_string_buffer(lib.mptsc_work_sizeof())
+    cand = _candidates(lib)
     n_total = agree = 0
     for _ in range(20):
         prm = _random_params(rng)
@@ -230,30 +243,44 @@ def test_step_in_double_chooses_the_kernels_index(lib, setup) -> None:
         z[:5] *= 1e298  # a few states beyond the fast path's safe magnitude
         for k in range(z.shape[0]):
             want = select_index(tables, z[k], x_f[k], work)
-            got = lib.mptsc_select(buf, _ptr(z[k]), _ptr(x_f[k]), work_c)
+            got = lib.mptsc_select(buf, cand, _ptr(z[k]), _ptr(x_f[k]), work_c)
             n_total += 1
             agree += int(got == want)
             assert got == want, f"state {z[k]}, target {x_f[k]}, params {prm}"
     assert n_total == 10_000 and agree == n_total
 
 
-def test_step_in_float32_within_the_export_tolerance(setup) -> None:
+def test_step_in_float32_is_the_float32_mirror(setup) -> None:
+    """3,000 random states: the float32 build's step chooses what mptsc.c_mirror.select does in
+    float32 on the same tables (the C tables, copied out in double, as the mirror rounds them)."""
     lib32 = load("pytest-float", "float")
     assert lib32.mptsc_real_bytes() == 4
     rng = np.random.default_rng(4)
     work_c = C.create_string_buffer(lib32.mptsc_work_sizeof())
-    mismatches = n = 0
+    cand = _candidates(lib32)
+    n = 0
     for _ in range(10):
         prm = _random_params(rng)
         buf = _c_tables(lib32, prm)
-        t32 = float32_tables(candidate_tables(setup, prm))
+        tables = _c_tables_double(lib32, buf, setup, prm)
         z, x_f = _states(setup, rng, 300)
         z32, xf32 = z.astype(np.float32), x_f.astype(np.float32)
         for k in range(z.shape[0]):
-            got = lib32.mptsc_select(buf, _ptr(z32[k]), _ptr(xf32[k]), work_c)
-            mismatches += int(got != float32_choice(t32, z[k], x_f[k]))
+            got = lib32.mptsc_select(buf, cand, _ptr(z32[k]), _ptr(xf32[k]), work_c)
+            assert got == _mirror_choice(tables, z32[k], xf32[k]), f"state {z[k]}, target {x_f[k]}, params {prm}"
             n += 1
-    assert mismatches / n <= MAX_F32_MISMATCH, f"{mismatches} of {n} float32 choices differ"
+    assert n == 3000
+
+
+def _c_tables_double(lib, buf, setup, prm: dict, model: int = 0) -> ControllerTables:
+    """The C tables of *buf* as ControllerTables (float32 build: each value the float32 one),
+    with the set's inputs and box."""
+    n_p, pc, m = setup.n_points, setup.ctrl_A.shape[0], setup.active.size
+    py = candidate_tables(setup, prm, model)
+    return ControllerTables(
+        _copy(lib, buf, 0, (n_p, pc, pc)), _copy(lib, buf, 1, (n_p, pc)), _copy(lib, buf, 2, (m, pc)),
+        _copy(lib, buf, 3, (n_p, m)), py.inputs, _copy(lib, buf, 4, (n_p,)), float(np.float32(py.r)),
+        float(np.float32(py.zeta)), py.x_min, py.x_max, py.bounded, _copy(lib, buf, 5, (n_p, pc)))
 
 
 def _two_model_states(setup, rng: np.random.Generator, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -279,13 +306,13 @@ def test_schedule_picks_the_documented_model(lib2, setup2) -> None:
     for ref_dev, x1, want in ((0.0, 0.0, 0), (5.0, -5.0, 0), (t - 0.001, 0.0, 0), (t, 0.0, 1), (0.0, t, 1),
                               (-t, 0.0, 1), (80.0, 0.5, 1), (-70.0, -70.0 + t - 0.5, 0), (-70.0, -70.0 + t, 1),
                               (np.nextafter(t, 0.0), 0.0, 0)):
-        assert lib2.mptsc_schedule(ref_dev, x1) == want, (ref_dev, x1)
+        assert lib2.mptsc_bench_schedule(ref_dev, x1) == want, (ref_dev, x1)
         assert scheduled_model(setup2.thresholds, ref_dev, x1) == want
     rng = np.random.default_rng(6)
     z, _, ref = _two_model_states(setup2, rng, 5000)
     for r, x1 in zip(ref, z[:, 0], strict=True):
         want = schedule_index(setup2.thresholds, r - setup2.x_op, x1)
-        assert lib2.mptsc_schedule(r - setup2.x_op, x1) == want == scheduled_model(setup2.thresholds,
+        assert lib2.mptsc_bench_schedule(r - setup2.x_op, x1) == want == scheduled_model(setup2.thresholds,
                                                                                      r - setup2.x_op, x1)
 
 
@@ -295,6 +322,7 @@ def test_two_model_step_in_double_chooses_the_kernels_index(lib2, setup2) -> Non
     rng = np.random.default_rng(7)
     n_p, pc, m = setup2.n_points, setup2.ctrl_A.shape[0], setup2.active.size
     work_c = C.create_string_buffer(lib2.mptsc_work_sizeof())
+    cand = _candidates(lib2)
     used = np.zeros(setup2.n_models, dtype=int)
     for _ in range(20):
         prm = _random_params(rng)
@@ -311,29 +339,33 @@ def test_two_model_step_in_double_chooses_the_kernels_index(lib2, setup2) -> Non
         z, x_f, ref = _two_model_states(setup2, rng, 500)
         for k in range(z.shape[0]):
             model = schedule_index(setup2.thresholds, ref[k] - setup2.x_op, z[k, 0])
-            assert lib2.mptsc_schedule(ref[k] - setup2.x_op, z[k, 0]) == model
+            assert lib2.mptsc_bench_schedule(ref[k] - setup2.x_op, z[k, 0]) == model
             want = select_index(tables[model], z[k], x_f[k], work)
-            got = lib2.mptsc_select(bufs[model], _ptr(z[k]), _ptr(x_f[k]), work_c)
+            got = lib2.mptsc_select(bufs[model], cand, _ptr(z[k]), _ptr(x_f[k]), work_c)
             assert got == want, f"model {model}, state {z[k]}, target {x_f[k]}, params {prm}"
             used[model] += 1
     assert used.sum() == 10_000 and used.min() > 1000, used
 
 
-def test_two_model_step_in_float32_within_the_export_tolerance(setup2) -> None:
+def test_two_model_step_in_float32_is_the_float32_mirror(setup2) -> None:
+    """The float32 build of a two-model config: the C schedule (double, as the bench's loop)
+    picks the model and the float32 step with its tables chooses what the mirror does."""
     lib32 = load("pytest-float-2models", "float", TWO_MODEL_CONFIG)
     assert lib32.mptsc_real_bytes() == 4 and lib32.mptsc_n_models() == 2
     rng = np.random.default_rng(8)
     work_c = C.create_string_buffer(lib32.mptsc_work_sizeof())
-    mismatches = n = 0
+    cand = _candidates(lib32)
+    used = np.zeros(setup2.n_models, dtype=int)
     for _ in range(10):
         prm = _random_params(rng)
         bufs = [_c_tables(lib32, prm, model) for model in range(setup2.n_models)]
-        t32 = [float32_tables(candidate_tables(setup2, prm, model)) for model in range(setup2.n_models)]
+        tables = [_c_tables_double(lib32, bufs[m], setup2, prm, m) for m in range(setup2.n_models)]
         z, x_f, ref = _two_model_states(setup2, rng, 300)
         z32, xf32 = z.astype(np.float32), x_f.astype(np.float32)
         for k in range(z.shape[0]):
-            model = lib32.mptsc_schedule(ref[k] - setup2.x_op, z[k, 0])  # the bench schedules in double
-            got = lib32.mptsc_select(bufs[model], _ptr(z32[k]), _ptr(xf32[k]), work_c)
-            mismatches += int(got != float32_choice(t32[model], z[k], x_f[k]))
-            n += 1
-    assert mismatches / n <= MAX_F32_MISMATCH, f"{mismatches} of {n} float32 choices differ"
+            model = lib32.mptsc_bench_schedule(ref[k] - setup2.x_op, z[k, 0])
+            assert model == schedule_index(setup2.thresholds, ref[k] - setup2.x_op, z[k, 0])
+            got = lib32.mptsc_select(bufs[model], cand, _ptr(z32[k]), _ptr(xf32[k]), work_c)
+            assert got == _mirror_choice(tables[model], z32[k], xf32[k]), f"model {model}, state {z[k]}"
+            used[model] += 1
+    assert used.min() > 300, used

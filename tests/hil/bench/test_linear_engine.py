@@ -119,3 +119,40 @@ def test_plant_choice_in_the_emulator_config(tmp_path) -> None:
     assert ecfg.plant == "valve"
     with pytest.raises(ValueError, match="plant"):
         make_engine(tcfg, ecfg.settings, plant="linear")
+
+
+def test_c_bench_carries_the_static_map_feedforward(tmp_path) -> None:
+    """controller.static_map_feedforward: the C runner hands each reference's feed-forward to
+    the loop step as the emulator's loop adds it - the records are the same bits (C bench in
+    double), and not those of the same bench without feed-forward."""
+    from plant_models.identification.model_file import load_linear_model
+    from plant_models.identification.model_set import ModelSet, save_model_set
+    from plant_models.identification.static_map import StaticMapConfig
+
+    models = tmp_path / "models.toml"
+    save_model_set(ModelSet(models=[load_linear_model(REPO / "configs" / "valve_model_small.toml")],
+                            static_map=StaticMapConfig(x_percent=[-90.0, 0.0, 90.0], u_percent=[-45.0, 1.0, 25.0])),
+                   models)
+    records = {}
+    for ff in (True, False):
+        folder = tmp_path / ("ff" if ff else "plain")
+        folder.mkdir()
+        cfg = _bench_config(folder)
+        text = cfg.read_text(encoding="utf-8").replace(
+            "\n[bench]\n", f'\n[model]\nsource = "{models}"\n[controller]\nstatic_map_feedforward = {str(ff).lower()}\n'
+            "\n[bench]\n")
+        cfg.write_text(text, encoding="utf-8")
+        ecfg, tcfg = load_emulator_config(cfg)
+        engine = make_engine(tcfg, ecfg.settings, plant="linear_model")
+        params = (*pv.GOOD[:5], 2)
+        c = CBench(load(f"pytest-linear-engine-ff-{str(ff).lower()}", "double", cfg))
+        _take_and_arm(c, params)
+        c.handle(pv.start(pv.S1, 2, BenchParams(*params).as_float32().digest()))
+        assert _decode(c.run())[0]["outcome"] == Outcome.COMPLETE
+        rx = _upload(c)
+        assert rx.done, rx.error
+        res, rec = _run(engine, params, slice_s=0.0013)
+        assert res.outcome is Outcome.COMPLETE
+        assert encode_record(rec) == rx.record()
+        records[ff] = rx.record()
+    assert records[True] != records[False]
