@@ -73,10 +73,12 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     report.add_argument("--out", metavar="FILE", help="HTML file (default RUN/report.html)")
     report.set_defaults(func=_report)
 
-    export = sub.add_parser("export", help="the archive as a multi-objective Optuna study (optuna-dashboard)")
+    export = sub.add_parser("export", help="the archive as an Optuna study (optuna-dashboard) or a MATLAB .mat file")
     export.add_argument("run", metavar="RUN", help="run directory written by mptsc tune")
-    export.add_argument("--optuna", required=True, metavar="STORAGE",
+    export.add_argument("--optuna", metavar="STORAGE",
                         help="Optuna storage URL to write to, e.g. sqlite:///study.db (needs the optuna extra)")
+    export.add_argument("--mat", metavar="FILE",
+                        help="MATLAB .mat file to write: archive, front, knee, the front members' traces")
     export.add_argument("--study", metavar="NAME", help="study name (default: the run directory's name)")
     export.set_defaults(func=_export)
 
@@ -231,6 +233,15 @@ def _report(args: argparse.Namespace) -> int:
 
 
 def _export(args: argparse.Namespace) -> int:
+    if not (args.optuna or args.mat):
+        raise ValueError("front export: give --optuna STORAGE and/or --mat FILE")
+    if args.mat:
+        from tuning.front import export_mat
+
+        path = export_mat(_reader(args.run), args.mat)
+        print(f"archive, front and front traces of {args.run} -> {path}")
+    if not args.optuna:
+        return 0
     try:
         import optuna  # noqa: F401 - imported only to see that the optional extra is there: only this command needs it
     except ImportError:

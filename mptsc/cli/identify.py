@@ -59,6 +59,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--pressure-bar", type=float, default=None, help="supply pressure of the simulated valve")
     p.add_argument("--fit-fraction", type=float, default=0.7, help="leading fraction used for the fit")
     p.add_argument("--out", required=True, help="model TOML to write")
+    p.add_argument("--mat", metavar="FILE", default=None,
+                   help="also write the model (set) as MATLAB .mat: A, B, C, D, Ad, Bd, Ts, operating point, schedule")
     p.set_defaults(func=run)
 
 
@@ -86,6 +88,10 @@ def run(args: argparse.Namespace) -> int:
         provenance = f"simulated valve {valve}, area {args.area!r}, seed {args.seed}"
     model, report = identify_from_trace(trace, args.area, fit_fraction=args.fit_fraction, provenance=provenance)
     save_linear_model(model, args.out, header=f"Identified by: mptsc identify ({provenance})")
+    if args.mat:
+        from plant_models.identification import save_model_mat
+
+        print(f"wrote {save_model_mat(model, args.mat)}")
     print(f"a2 = {model.a2:.6g}, a1 = {model.a1:.6g}, a0 = {model.a0:.6g}, b0 = {model.b0:.6g} "
           f"(DC gain {model.dc_gain:.4g}); held-out NRMSE {report['nrmse_holdout_percent']:.2f} %")
     print(f"wrote {args.out}")
@@ -138,6 +144,10 @@ def _run_set(args: argparse.Namespace) -> int:
     command = (f"mptsc identify {source} --thresholds {args.thresholds}"
                + (" --static-map" if args.static_map else ""))
     save_model_set(model_set, args.out, header=f"Identified by: {command} ({provenance})")
+    if args.mat:
+        from plant_models.identification import save_model_mat
+
+        print(f"wrote {save_model_mat(model_set, args.mat)}")
     for model in model_set.models:
         print(f"{model.area}: a2 = {model.a2:.6g}, a1 = {model.a1:.6g}, a0 = {model.a0:.6g}, b0 = {model.b0:.6g}; "
               f"held-out NRMSE {reports[model.area]['nrmse_holdout_percent']:.2f} %")

@@ -9,6 +9,9 @@ same inputs write identical files.
 scenario and candidate as metadata - the layout of the bench measurements
 (``[hil] measurement_format = "mf4"``), so both open side by side in asammdf or CANape. An MF4
 file records when it was written, so it is not byte-identical between runs.
+
+``--format mat`` adds ``<scenario>.mat`` (MATLAB v5) beside each npz: variables ``t`` [s],
+``x_ref``, ``x1``, ``u`` (column vectors, equal to the npz arrays) and a ``units`` struct.
 """
 
 from __future__ import annotations
@@ -26,8 +29,9 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="sim", help="output directory (default: sim)")
     p.add_argument("--set", choices=("train", "validation", "all"), default="all",
                    help="which scenarios (default: all)")
-    p.add_argument("--format", choices=("npz", "mf4"), default="npz",
-                   help="trace files: npz (default) or mf4 (also <scenario>.mf4 beside each npz; valve plant)")
+    p.add_argument("--format", choices=("npz", "mf4", "mat"), default="npz",
+                   help="trace files: npz (default), mf4 (also <scenario>.mf4 beside each npz; valve plant) "
+                        "or mat (also <scenario>.mat for MATLAB)")
     p.set_defaults(func=run)
 
 
@@ -48,6 +52,6 @@ def run(args: argparse.Namespace) -> int:
     for name, m, st in zip(res.scenarios, res.metrics, res.statuses, strict=True):
         print(f"{name:<34} {m[0] * 1e3:8.2f} {m[1] * 1e3:9.2f} {m[2]:7.2f} {m[3]:8.4f} {m[4]:8.4f} {m[5]:9.3g}"
               + ("" if st == "ok" else "  FAULT"))
-    kinds = "npz, mf4, csv, png" if args.format == "mf4" else "npz, csv, png"
+    kinds = "npz, csv, png" if args.format == "npz" else f"npz, {args.format}, csv, png"
     print(f"wrote {len(res.scenarios)} traces ({kinds}) and metrics.csv to {res.out}")
     return 0

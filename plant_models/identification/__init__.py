@@ -8,7 +8,8 @@ MF4 and MATLAB .mat recordings onto one raster as a :class:`Recording`, :func:`p
 the channel names of ``--signals``), fitting (:func:`identify_from_trace`,
 :func:`nrmse_percent`), model sets scheduled by the remaining step (:class:`ModelSet`,
 :class:`ScheduleConfig`, :func:`load_model_set`, :func:`save_model_set`,
-:func:`identify_model_set`, :func:`identify_static_map`) and :func:`generate_default_models`.
+:func:`identify_model_set`, :func:`identify_static_map`), :func:`save_model_mat` (a model or a
+set as MATLAB .mat) and :func:`generate_default_models`.
 """
 
 from __future__ import annotations
@@ -34,6 +35,7 @@ _LAZY = {
     "Recording": "plant_models.identification.trace_channels",
     "parse_signals": "plant_models.identification.trace_channels",
     "ModelSet": "plant_models.identification.model_set",
+    "save_model_mat": "plant_models.identification.model_mat",
     "ScheduleConfig": "plant_models.identification.model_set",
     "load_model_set": "plant_models.identification.model_set",
     "save_model_set": "plant_models.identification.model_set",
@@ -60,6 +62,7 @@ __all__ = [
     "read_recording",
     "record_identification_trace",
     "save_linear_model",
+    "save_model_mat",
     "save_model_set",
     "simulate_linear_model",
 ]
@@ -73,6 +76,7 @@ if TYPE_CHECKING:  # pragma: no cover
         save_linear_model,
         simulate_linear_model,
     )
+    from plant_models.identification.model_mat import save_model_mat
     from plant_models.identification.model_set import ModelSet, ScheduleConfig, load_model_set, save_model_set
     from plant_models.identification.multi_area import identify_model_set, identify_static_map
     from plant_models.identification.recording import (

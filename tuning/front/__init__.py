@@ -9,7 +9,8 @@ figures of ``mptsc front plot``), the figures one by one (:func:`plot_objectives
 :func:`plot_comparison`: each returns a :class:`matplotlib.figure.Figure`, takes ``fig=`` and
 writes a file only given ``path=``); :func:`unseen_steps`, :func:`knee_on_steps`, :func:`unseen_table`;
 :func:`verify_run` (:func:`verify_candidate` with an evaluator of one's own,
-:class:`ScenarioEvaluator`); :func:`report_from_run`; :func:`export_optuna`; :func:`check_export`;
+:class:`ScenarioEvaluator`); :func:`report_from_run`; :func:`export_optuna`; :func:`export_mat` (the
+archive as MATLAB .mat); :func:`check_export`;
 :func:`diagnose_config` (:func:`diagnosis_lines` prints, :func:`diagnosis_figures` draws it).
 """
 
@@ -42,6 +43,7 @@ _LAZY = {
     "verify_run": "tuning.front.verify",
     "report_from_run": "tuning.front.report",
     "export_optuna": "tuning.front.optuna_export",
+    "export_mat": "tuning.front.mat_export",
     "check_export": "tuning.front.export_check",
     "ExportCheck": "tuning.front.export_check",
     "Diagnosis": "tuning.front.diagnose",
@@ -61,6 +63,7 @@ __all__ = [
     "diagnose_config",
     "diagnosis_figures",
     "diagnosis_lines",
+    "export_mat",
     "export_optuna",
     "front_view",
     "knee_on_steps",
@@ -79,7 +82,8 @@ __all__ = [
     "verify_candidate",
     "verify_run",
     # sub-modules
-    "diagnose", "diagnose_job", "diagnose_plots", "export_check", "inspect", "optuna_export", "plots", "report",
+    "diagnose", "diagnose_job", "diagnose_plots", "export_check", "inspect", "mat_export", "optuna_export", "plots",
+    "report",
     "run_reader", "unseen", "verify",
 ]
 
@@ -90,6 +94,7 @@ if TYPE_CHECKING:  # pragma: no cover
     from tuning.front.diagnose_plots import write_figures as diagnosis_figures
     from tuning.front.export_check import ExportCheck, check_export
     from tuning.front.inspect import compare_runs, front_view, params_toml, pick_index
+    from tuning.front.mat_export import export_mat
     from tuning.front.optuna_export import export_optuna
     from tuning.front.plots import (
         plot_comparison,

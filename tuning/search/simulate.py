@@ -3,7 +3,9 @@ does, callable from Python (:func:`simulate`, published as ``tuning.simulate``).
 
 Per scenario ``NN_<set>_<name>``: ``.npz`` (t, x1, y, u, aux, xhat, reference), ``.csv`` (the
 same, as text), ``.png`` (position and reference, u, coil current, estimated vs true x2) and
-with ``fmt="mf4"`` (valve plant) a ``.mf4`` measurement; ``metrics.csv`` for all of them. Two
+with ``fmt="mf4"`` (valve plant) a ``.mf4`` measurement, with ``fmt="mat"`` a MATLAB ``.mat``
+file (variables ``t`` [s], ``x_ref``, ``x1`` (true position), ``u``, (n, 1) each, and their
+``units``: :mod:`mptsc.mat_file`); ``metrics.csv`` for all of them. Two
 runs with the same inputs write identical files (an MF4 file records its writing time).
 """
 
@@ -16,6 +18,7 @@ from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
+from mptsc.mat_file import save_mat
 from tuning.figure import new_figure, save_figure
 from tuning.search.config import TuneConfig, load_config
 from tuning.search.evaluator import Candidate, SimulationEvaluator
@@ -69,14 +72,14 @@ def _params(problem: TuningProblem, params: str | Path | dict | None) -> dict[st
 def simulate(
     config: str | Path | TuneConfig, params: str | Path | dict | None = None, *,
     out: str | Path | None = "sim", which: Literal["train", "validation", "all"] = "all",
-    fmt: Literal["npz", "mf4"] = "npz", plots: bool = True,
+    fmt: Literal["npz", "mf4", "mat"] = "npz", plots: bool = True,
 ) -> SimulationResult:
     """Simulate one candidate on the *which* scenarios of *config* (a path or a loaded config).
 
     *params*: a parameter file (``[params]``), a dict of every decision variable (natural units)
     or None (the centre of the search bounds). *out*: the directory the files go to (created;
     None writes nothing); *fmt* ``"mf4"`` adds the MF4 measurements (valve plant, the ``mf4``
-    extra); *plots*: write the PNGs.
+    extra), ``"mat"`` the .mat files (module doc); *plots*: write the PNGs.
 
     Raises:
         ConfigError / ValueError: bad config or params (named), ``mf4`` for a non-valve plant.
@@ -115,6 +118,9 @@ def simulate(
                                       "scenario_name": sc.name or "", "candidate_id": "simulate",
                                       "params": ", ".join(f"{k} = {v:.9g}" for k, v in values.items()),
                                       "config": label})
+            if fmt == "mat":
+                save_mat(folder / f"{name}.mat", {"t": t, "x_ref": np.full(n, sc.target), "x1": x1, "u": u},
+                         units=_mat_units(cfg.plant.kind))
             if plots:
                 _plot(folder / f"{name}.png", t, sc, x1, y, u, aux, xhat, aux_label)
         m, ok = step_metrics(x1, u, batch.dt, sc.start, sc.target, settings)
@@ -131,6 +137,14 @@ def simulate(
             for name, kind, row, st in zip(names, sets, result.metrics, statuses, strict=True):
                 w.writerow([name, kind, *[f"{v:.9g}" for v in row], st])
     return result
+
+
+def _mat_units(plant_kind: str) -> dict[str, str]:
+    """Units of the .mat variables: the valve's positions in % stroke and input in %; the linear
+    plant's in its own (unnamed) units."""
+    if plant_kind == "valve":
+        return {"t": "s", "x_ref": "% stroke", "x1": "% stroke", "u": "% input"}
+    return {"t": "s", "x_ref": "plant units", "x1": "plant units", "u": "input units"}
 
 
 def _write_traces(folder: Path, name: str, t: np.ndarray, sc: Scenario, x1: np.ndarray, y: np.ndarray,

@@ -198,3 +198,24 @@ def test_show_adds_worst_case_robustness_columns(run_dir, tmp_path):
     assert all("worst_rise_time_s" not in r for cid, r in rows.items() if cid != member)
     table = mptsc("front", "show", copy)
     assert table.returncode == 0 and "robust" in table.stdout
+
+
+def test_export_mat_holds_the_archive_and_the_front_traces(run_dir, tmp_path):
+    from scipy.io import loadmat
+
+    path = tmp_path / "run.mat"
+    done = mptsc("front", "export", run_dir, "--mat", path)
+    assert done.returncode == 0, done.stderr
+    back = loadmat(path, simplify_cells=True)
+    archive = RunReader(run_dir).archive()
+    assert list(back["ids"]) == archive.ids
+    np.testing.assert_array_equal(back["F"], archive.F)
+    front_csv = {line.split(",")[0] for line in (run_dir / "front.csv").read_text().splitlines()[1:]}
+    traces = back["traces"] if isinstance(back["traces"], list) else [back["traces"]]
+    assert {m["id"] for m in traces} == front_csv  # every front member's traces were written by tune
+    member = traces[0]
+    with np.load(run_dir / "traces" / f"{member['id']}.npz", allow_pickle=False) as raw:
+        scenarios = member["scenarios"] if isinstance(member["scenarios"], list) else [member["scenarios"]]
+        np.testing.assert_array_equal(scenarios[0]["u"], raw["u_0"])
+    bad = mptsc("front", "export", run_dir)
+    assert bad.returncode == 1 and "give --optuna STORAGE and/or --mat FILE" in bad.stderr
