@@ -1,7 +1,7 @@
 """The shared C controller unit (``mptsc/c/mptsc_ctrl.c``) mirrored in NumPy, in its precision.
 
 The host's one reference of the C controller, whatever its build: the step
-(``mptsc_select``), the schedule, the adaptive set and the loop sample (``mptsc_loop_step``)
+(``mptsc_select``), the schedule (``mptsc_schedule_index``), the adaptive set and the loop sample (``mptsc_loop_step``)
 with the C code's operation order, each operation in the type the C build gives it
 (:class:`Precision`: the loop's ``mptsc_lreal_t``, the step's ``mptsc_real_t``). NumPy's
 float32 and float64 operations are IEEE-rounded one by one, as C99 without contraction
@@ -154,7 +154,7 @@ def select(t: StepTables, cand: Candidates, x: np.ndarray, x_f: np.ndarray) -> i
 
 
 def schedule(thresholds: np.ndarray, ref_dev: np.floating, x1_dev: np.floating) -> int:
-    """``mptsc_schedule``: how many *thresholds* (ascending, in the loop type) the remaining
+    """``mptsc_schedule_index``: how many *thresholds* (ascending, in the loop type) the remaining
     step |ref_dev − x1_dev| reaches (both in the loop type)."""
     e = abs(ref_dev - x1_dev)
     return int(sum(1 for t in thresholds if e >= t))
@@ -242,6 +242,14 @@ class LoopMirror:
             self.xhat[self.po - 1] = dstart * self.target[0, self.pm] - (self.u - self.u_op)
         self.v_prev, self.model, self.index = L(0), 0, 0
         self.inputs = self.rest_inputs.copy()
+        self.cand = candidates(self.rest_inputs, self.rest_x_min, self.rest_x_max, self.prec.step)
+
+    def load_state(self, xhat: np.ndarray, u: float, v_prev: float) -> None:
+        """Put the loop in a given state (rounded to the loop type): estimate *xhat* (po,), the
+        controller's input *u* and the previous choice *v_prev*; the box at rest."""
+        L = self.prec.loop
+        self.xhat = np.asarray(xhat, dtype=np.float64).astype(L)
+        self.u, self.v_prev = L(u), L(v_prev)
         self.cand = candidates(self.rest_inputs, self.rest_x_min, self.rest_x_max, self.prec.step)
 
     def decide(self, ref: float, ff: float = 0.0) -> np.floating:

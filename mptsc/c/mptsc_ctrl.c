@@ -103,7 +103,7 @@ MPTSC_API int mptsc_select(const mptsc_tables_t *t, const mptsc_candidates_t *c,
     return mptsc_choose_index(w->costs, w->violation);
 }
 
-MPTSC_API int mptsc_schedule(const mptsc_lreal_t *thresholds, int n, mptsc_lreal_t ref_dev, mptsc_lreal_t x1_dev)
+MPTSC_API int mptsc_schedule_index(const mptsc_lreal_t *thresholds, int n, mptsc_lreal_t ref_dev, mptsc_lreal_t x1_dev)
 {
     const mptsc_lreal_t e = MPTSC_LABS(ref_dev - x1_dev);
     int m = 0, t;
@@ -222,7 +222,7 @@ MPTSC_API mptsc_lreal_t mptsc_loop_step(const mptsc_loop_t *c, const mptsc_table
     int i, k;
     /* 1-2. schedule, target, controller state (mptsc.loop: schedule_index, target_entry,
      * state_entry, input_entry) */
-    s->model = mptsc_schedule(c->thresholds, MPTSC_N_MODELS - 1, ref_dev, s->xhat[0]);
+    s->model = mptsc_schedule_index(c->thresholds, MPTSC_N_MODELS - 1, ref_dev, s->xhat[0]);
     for (i = 0; i < MPTSC_PC; ++i) x_f[i] = (mptsc_real_t)(ref_dev * c->target[s->model][i]);
     for (i = 0; i < pm; ++i) z[i] = (mptsc_real_t)s->xhat[i];
     if (c->input_rate) {

@@ -144,7 +144,7 @@ MPTSC_API int mptsc_select(const mptsc_tables_t *t, const mptsc_candidates_t *c,
 
 /* The local model that serves a sample: the number of the n ascending thresholds [% stroke]
  * that |ref_dev - x1_dev| reaches (ref_dev = ref - x_op, x1_dev = xhat1; mptsc.loop.schedule_index). */
-MPTSC_API int mptsc_schedule(const mptsc_lreal_t *thresholds, int n, mptsc_lreal_t ref_dev, mptsc_lreal_t x1_dev);
+MPTSC_API int mptsc_schedule_index(const mptsc_lreal_t *thresholds, int n, mptsc_lreal_t ref_dev, mptsc_lreal_t x1_dev);
 
 /* t from MPTSC_TABLES_DOUBLES doubles (layout above), each rounded to mptsc_real_t. Returns 0,
  * or -1 if one is not finite (r, zeta included). */
@@ -169,7 +169,7 @@ MPTSC_API void mptsc_loop_begin(const mptsc_loop_t *c, const mptsc_set_t *set, m
                                 mptsc_lreal_t start, mptsc_lreal_t u_hold, mptsc_lreal_t ff);
 
 /* The controller half of one sample, the steps of mptsc.loop in their order:
- *   1. m = mptsc_schedule(|(ref - x_op) - xhat1|), tables[m];
+ *   1. m = mptsc_schedule_index(|(ref - x_op) - xhat1|), tables[m];
  *   2. x_f = (ref - x_op) target[m]; z = [xhat_1..pm, (u - u_op) + d] (input-rate; without
  *      d: u - u_op; direct form: xhat);
  *   3. shift_bounds: the box of z's input entry = u_min/u_max - ff - u_op + d (bounds_moved);

@@ -16,7 +16,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("params", metavar="PARAMS", nargs="?",
                         help="parameter file (from mptsc front pick); not with --format bench-c")
     parser.add_argument("--format", choices=("c-header", "json", "bench-c"), default="c-header",
-                        help="c-header: float32 tables and a C step function of the picked controller; "
+                        help="c-header: the picked controller as one C99 header (the shared C controller "
+                             "unit, float32, with its tables and loop constants); "
                              "json: the same tables as JSON; bench-c: bench_config.h for hil/firmware from "
                              "a bench or campaign config (default c-header)")
     parser.add_argument("--config", metavar="CONFIG",
@@ -60,9 +61,8 @@ def run(args: argparse.Namespace) -> int:
           f"choices differ in {100 * check.mismatch_rate:.3f} %")
     print(f"operations per step: {counts['mul']} mul, {counts['add']} add, {counts['compare']} compare "
           f"({counts['total']} in all)")
-    runtime = [name for name, on in (("adaptive input set", check.options.pattern is not None),
-                                     ("bounds moved by the disturbance estimate",
-                                      check.options.bound_index is not None)) if on]
+    runtime = [name for name, on in (("adaptive input set", check.loop.pattern[0] > 0),
+                                     ("bounds moved by the disturbance estimate", check.loop.shift_bounds)) if on]
     print(f"run-time options: {', '.join(runtime) or 'none'} (float64 replay reproduces the loop "
           f"within {check.replay_error:.3g}); observer: {cfg.observer.kind} gain, "
           f"{check.loop.obs_phi.shape[0]} states")
@@ -77,8 +77,8 @@ def run(args: argparse.Namespace) -> int:
     provenance = {**provenance, "params": params, "config": str(config_path.resolve())}
     suffix = ".h" if args.format == "c-header" else ".json"
     out = Path(args.out) if args.out else Path(args.params).with_suffix(suffix)
-    text = (c_header(check.tables, args.prefix, provenance, check.options, check.loop)
-            if args.format == "c-header" else json_export(check.tables, provenance, check.options, check.loop))
+    text = (c_header(check.tables, args.prefix, provenance, check.loop)
+            if args.format == "c-header" else json_export(check.tables, provenance, check.loop))
     out.write_text(text, encoding="utf-8")
     print(f"wrote {out}")
     return 0

@@ -81,7 +81,7 @@ def load(build: str, step: str = "double", config: Path = DEFAULT_CONFIG) -> C.C
     lib.mptsc_table_copy.argtypes = [P, C.c_int, P, C.c_int]
     # the shared controller unit (mptsc/c/mptsc_ctrl.h; the loop in double on the bench)
     lib.mptsc_select.argtypes = [P, P, P, P, P]
-    lib.mptsc_schedule.argtypes = [P, C.c_int, C.c_double, C.c_double]
+    lib.mptsc_schedule_index.argtypes = [P, C.c_int, C.c_double, C.c_double]
     lib.mptsc_bench_schedule.argtypes = [C.c_double, C.c_double]
     lib.mptsc_tables_load.argtypes = [P, P]
     lib.mptsc_candidates_init.argtypes = [P, P]

@@ -19,7 +19,7 @@
 /* local linear models (plant_models.identification.model_set): BCFG_N_MODELS of them, at most
  * BENCH_MAX_MODELS (fixed buffers: one table set per model, computed at START); model 0 is the
  * observer's and the sim port's plant. Per sample the model is the number of thresholds that
- * |(x_ref - x_op) - x_hat1| reaches (mptsc_schedule). */
+ * |(x_ref - x_op) - x_hat1| reaches (mptsc_schedule_index). */
 #ifndef BCFG_N_MODELS
 #define BCFG_N_MODELS 1
 #endif

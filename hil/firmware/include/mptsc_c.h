@@ -47,7 +47,7 @@ size_t mptsc_candidates_sizeof(void);
 /* the loop constants and the candidate set of the compiled-in configuration (bench_cfg) */
 const mptsc_loop_t *mptsc_bench_loop(void);
 const mptsc_set_t *mptsc_bench_set(void);
-/* mptsc_schedule with the compiled-in thresholds */
+/* mptsc_schedule_index with the compiled-in thresholds */
 int mptsc_bench_schedule(double ref_dev, double x1_dev);
 /* what a loop state holds after a sample (for checks from the host): out[0 .. BCFG_PO - 1]
  * xhat, then u, v_prev, model, index (BCFG_PO + 4 values) */

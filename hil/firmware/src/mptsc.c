@@ -130,7 +130,7 @@ int mptsc_table_copy(const mptsc_tables_t *t, int which, double *out, int cap)
 const mptsc_loop_t *mptsc_bench_loop(void) { return &bench_cfg.loop; }
 int mptsc_bench_schedule(double ref_dev, double x1_dev)
 {
-    return mptsc_schedule(bench_cfg.loop.thresholds, BCFG_N_MODELS - 1, ref_dev, x1_dev);
+    return mptsc_schedule_index(bench_cfg.loop.thresholds, BCFG_N_MODELS - 1, ref_dev, x1_dev);
 }
 const mptsc_set_t *mptsc_bench_set(void) { return &bench_cfg.set; }
 

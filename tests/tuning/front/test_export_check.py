@@ -63,11 +63,15 @@ def test_export_writes_a_header_gcc_compiles_and_json(tmp_path):
     assert "choices differ in" in done.stdout and "operations per step" in done.stdout
     header = (tmp_path / "ctrl.h").read_text()
     assert "static int mptsc_step(" in header and '"q11": 1.0' in header
-    assert "static void mptsc_prepare(float v_prev, float d)" in header and "mptsc_observer_update" in header
+    assert "static float mptsc_sample(mptsc_loop_state_t *s, float y, float ref)" in header
+    assert "MPTSC_API int mptsc_select(" in header  # the shared unit, pasted
     assert "run-time options: adaptive input set, bounds moved by the disturbance estimate" in done.stdout
     if shutil.which("gcc"):
         (tmp_path / "main.c").write_text('#include "ctrl.h"\nint main(void){float x[4]={0},f[4]={0};'
-                                         "return mptsc_step(x,f) < 0;}\n")
+                                         " mptsc_candidates_t c; mptsc_work_t w; mptsc_loop_state_t s;"
+                                         " mptsc_candidates(&c); if (mptsc_begin(&s, 0.0f, 0.0f)) return 2;"
+                                         " mptsc_sample(&s, 0.0f, 5.0f);"
+                                         " return mptsc_step(&c, x, f, &w) < 0;}\n")
         subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-Wno-missing-braces", "-Wno-unused-function",
                         "-o", str(tmp_path / "a"), str(tmp_path / "main.c"), "-lm"], check=True)
     done = mptsc("export", params, "--config", _single_model_sim(tmp_path),
@@ -100,8 +104,8 @@ def test_export_of_local_models_writes_every_model(tmp_path):
     assert "#define MPTSC_N_MODELS 2" in header and "static int mptsc_step_model(int model," in header
     if shutil.which("gcc"):
         (tmp_path / "main.c").write_text(
-            '#include "x.h"\nint main(void){float xh[4]={0},x[4],f[4]; int m = mptsc_controller_state(xh, 0.0f, x,'
-            " 50.0f, f); return mptsc_step_model(m, x, f) < 0 || m != 1;}\n")
+            '#include "x.h"\nint main(void){mptsc_loop_state_t s; if (mptsc_begin(&s, 0.0f, 0.0f)) return 2;'
+            " mptsc_sample(&s, 0.0f, 50.0f); return s.model != 1;}\n")
         subprocess.run(["gcc", "-std=c99", "-Wall", "-Werror", "-Wno-missing-braces", "-Wno-unused-function",
                         "-o", str(tmp_path / "a"), str(tmp_path / "main.c"), "-lm"], check=True)
         assert subprocess.run([str(tmp_path / "a")]).returncode == 0  # 50 % to go: the large-area model
@@ -145,8 +149,8 @@ def test_check_carries_the_default_options():
     cfg = load_config(REPO / "configs" / "valve_sim_one_model.toml")
     check = check_export(cfg, PARAMS)
     setup = SimulationEvaluator(cfg).setup
-    assert check.options.pattern is not None and check.options.bound_index == 3
-    np.testing.assert_array_equal(check.options.pattern, setup.pattern)
+    assert check.loop.pattern[0] > 0 and check.loop.shift_bounds
+    np.testing.assert_array_equal(check.loop.pattern, setup.pattern)
     np.testing.assert_array_equal(check.loop.obs_L, setup.obs_L)
     assert check.replay_error < 1e-9 and check.samples > 1000
     assert check.mismatch_rate < 0.01
