@@ -1,7 +1,7 @@
 """Hand-over of a controller to a low-cost real-time target: float32 tables and the C controller.
 
 The exported header is self-contained C99: the build configuration of the shared C controller
-unit (``mptsc/c/mptsc_ctrl.{h,c}``, :mod:`mptsc.c_unit` - the code the C bench compiles too),
+unit (``mptsc/c/mptsc_ctrl.h``, ``mptsc/c/mptsc_ctrl.c``, :mod:`mptsc.c_unit` - the code the C bench compiles too),
 the unit itself, pasted verbatim, and the data: every local model's tables
 (:class:`ScheduledTables`), the candidate set and state box they share and, with the loop
 constants (:class:`mptsc.loop.LoopConstants`, the tuple the simulation runs), the observer,
