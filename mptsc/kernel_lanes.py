@@ -330,11 +330,10 @@ def _costs(lanes, x, x_f, work):  # pragma: no cover - compiled
         al = a0[point]
         for c in range(n_l):
             al[c] = bl[c] - xr[c]
-    first = 0
-    if m == 2:  # five points a pass: their coefficients stay in registers over the inputs
-        while first + 5 <= n_p:
-            _five_points(lanes, work, first)
-            first += 5
+    n_five = n_p // 5 if m == 2 else 0  # five points a pass: their coefficients stay in registers
+    for q in range(n_five):  # (a range index, not a counter from 0: one int64 compile of _five_points)
+        _five_points(lanes, work, 5 * q)
+    first = 5 * n_five
     if first < n_p:  # the points one by one: the effort of each input once
         for j in range(n_u):
             uj = inputs[j]

@@ -22,6 +22,7 @@ from tuning.search.parallel import RayEvaluator, SerialEvaluator, start_ray, sto
 from tuning.search.problem import TuningProblem
 from tuning.search.store import Store
 from tuning.search.summary import RunSummary
+from tuning.search.warm_up import warm_up
 
 __all__ = ["TuneResult", "resolve_config", "tune"]
 
@@ -119,6 +120,8 @@ def tune(
     try:
         if evaluator is None:
             key = config_sha256(cfg)
+            if not cfg.parallel.ray_address:  # local workers share this process's numba cache
+                warm_up(cfg)
             if cfg.parallel.backend == "serial":
                 evaluator = SerialEvaluator(cfg, key, cfg.parallel.chunk_size)
             else:

@@ -2,7 +2,7 @@
 
 The driver (:func:`tuning.search.driver.run_tune`) calls ``evaluator.run(candidates, which,
 pert, on_chunk) -> EvaluationResult`` (:class:`Evaluator`); :class:`SimulationEvaluator`
-evaluates one chunk in one compiled call (``evaluate``), and the chunking evaluators of
+evaluates one chunk in one batch (``evaluate``), and the chunking evaluators of
 :mod:`tuning.search.parallel` (serial, ray) and the HIL evaluator implement ``run``:
 
 * a candidate's own fault (diverging or NaN run, parameters the controller rejects) becomes
@@ -80,7 +80,7 @@ def worker_name() -> str:
 
 
 class SimulationEvaluator:
-    """Evaluates candidates in one compiled call per :meth:`evaluate` (the caller chunks)."""
+    """Evaluates candidates in one batch per :meth:`evaluate` (the caller chunks)."""
 
     def __init__(self, cfg: TuneConfig, run_seed: int | None = None, lanes: int = LANES) -> None:
         if isinstance(lanes, bool) or not isinstance(lanes, int) or lanes < 1:

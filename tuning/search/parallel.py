@@ -1,5 +1,5 @@
-"""Chunked evaluation: each chunk is ONE compiled call over many candidates; chunks run as ray
-tasks on all local cores (or on a cluster with ``--ray-address``), or in-process (serial).
+"""Chunked evaluation: each chunk is one batch of many candidates (:func:`tuning.sim.closed_loop.run_batch`);
+chunks run as ray tasks on all local cores (or on a cluster with ``--ray-address``), or in-process (serial).
 
 Infrastructure faults (the worker process died, the node went away, an exception outside the
 candidate's simulation) are retried up to ``max_retries`` times per chunk; the chunk's candidates
@@ -56,7 +56,7 @@ def _scenarios(cfg: TuneConfig, which: str) -> list[Scenario]:
 def evaluate_chunk(cfg: TuneConfig, key: str, candidates: list[Candidate], which: str,
                    pert: Perturbation | None) -> EvaluationResult:
     """One chunk: the candidates on the *which* (``"train"`` / ``"validation"``) scenarios of
-    *cfg* (plant perturbation *pert* or None) in one compiled call; the simulation evaluator is
+    *cfg* (plant perturbation *pert* or None) in one batch; the simulation evaluator is
     cached per process under the config hash *key*."""
     ev = _evaluator_for(cfg, key)
     return ev.evaluate(candidates, _scenarios(cfg, which), pert)

@@ -1,4 +1,4 @@
-"""The batch of closed-loop runs: every candidate on every scenario in ONE compiled call.
+"""The batch of closed-loop runs: every candidate on every scenario, through one compiled loop.
 
 :func:`simulate` (Python) builds the job's fixed part (:class:`LoopSetup`, :func:`make_setup`;
 its :class:`mptsc.loop.LoopConstants`, :func:`loop_constants`), the candidates' controller
@@ -82,7 +82,8 @@ class BatchScenarios(NamedTuple):
 @njit(cache=True)
 def _lane_tables(tabs, c0, c1):  # pragma: no cover - compiled
     """Typed list (one per candidate c0 .. c1 − 1) of typed lists of its local models' tables
-    (sharing the inputs and bounds arrays)."""
+    (sharing the inputs and bounds arrays), and a :class:`mptsc.kernel.Workspace` of their shape
+    (made here: indexing a typed list from Python would compile a getitem on every run)."""
     lane_tables = List()
     for c in range(c0, c1):
         tables_set = List()
@@ -92,12 +93,11 @@ def _lane_tables(tabs, c0, c1):  # pragma: no cover - compiled
                 tabs.weights[c, m], tabs.r, tabs.zeta[c], tabs.x_min, tabs.x_max, tabs.bounded, tabs.reach[c, m],
             ))
         lane_tables.append(tables_set)
-    return lane_tables
+    return lane_tables, new_workspace(lane_tables[0][0])
 
 
-@njit(cache=True)
-def run_batch(plant_kind, scen, states, seeds, tabs, use_pid, pid_gains, const, rec,
-              lanes):  # pragma: no cover - compiled
+def run_batch(plant_kind: int, scen: BatchScenarios, states: np.ndarray, seeds: np.ndarray, tabs: StackedTables,
+              use_pid: bool, pid_gains: np.ndarray, const: LoopConstants, rec: LoopRecord, lanes: int) -> None:
     """All candidates c x scenarios s, ``lanes`` candidates in lockstep per run: states (C, S,
     n) plant start states (the final ones on return), seeds (C, S) the linear plant's noise
     seeds, scen :class:`BatchScenarios`, tabs :class:`StackedTables` (with the adaptive input
@@ -105,31 +105,34 @@ def run_batch(plant_kind, scen, states, seeds, tabs, use_pid, pid_gains, const, 
     copies), pid_gains (C, 5) (the PID baseline if ``use_pid``), const
     :class:`mptsc.loop.LoopConstants`, rec :class:`tuning.sim.loop_state.LoopRecord` (C, S, ...).
     The linear plant's noise is drawn per candidate and scenario from ``seeds[c, s]``
-    (:func:`tuning.sim.plant_steps.draw_noise`), so a run does not depend on the grouping."""
-    n_c = states.shape[0]
-    n_s = states.shape[1]
+    (:func:`tuning.sim.plant_steps.draw_noise`), so a run does not depend on the grouping.
+
+    A Python loop over the groups and scenarios around the compiled runs: each compiled loop
+    is compiled (and its machine code generated) once, not again inside a compiled driver,
+    and a job compiles only the loop it runs (MPTSC or PID)."""
+    n_c, n_s = states.shape[0], states.shape[1]
     n_lane = max(1, lanes)
     for c0 in range(0, n_c, n_lane):
         c1 = min(c0 + n_lane, n_c)
         n_l = c1 - c0
-        lane_tables = _lane_tables(tabs, c0, c1)
-        work = new_workspace(lane_tables[0][0])
+        lane_tables, work = (None, None) if use_pid else _lane_tables(tabs, c0, c1)
         for s in range(n_s):
             params = scen.plant_params[s]
-            n_run = scen.n_pre + scen.n_steps[s]
-            std = params[LINEAR_NOISE_INDEX] if plant_kind == PLANT_LINEAR else 0.0
+            n_run = scen.n_pre + int(scen.n_steps[s])
+            std = float(params[LINEAR_NOISE_INDEX]) if plant_kind == PLANT_LINEAR else 0.0
             noise = np.zeros((n_l, n_run if std > 0.0 else 0))
             if std > 0.0:
                 for c in range(n_l):
                     draw_noise(seeds[c0 + c, s], std, noise[c])
-            run = RunSlot(s, c0, scen.starts[s], scen.targets[s], scen.ff_starts[s], scen.ff_targets[s], scen.n_pre,
-                          scen.n_steps[s])
+            run = RunSlot(s, c0, float(scen.starts[s]), float(scen.targets[s]), float(scen.ff_starts[s]),
+                          float(scen.ff_targets[s]), scen.n_pre, int(scen.n_steps[s]))
             state = start_state(plant_kind, params, np.ascontiguousarray(states[c0:c1, s]), const, run,
                                 np.full(n_l, scen.u0[s]))
-            if use_pid:
+            if lane_tables is None:
                 pstate = np.zeros((n_l, PID_STATES))
                 pstate[:, 0] = scen.u0[s]  # bumpless: the integrator holds the start input
-                run_pid(plant_kind, params, noise, const, pid_gains[c0:c1], pstate, state, run, rec)
+                run_pid(plant_kind, params, noise, const, np.ascontiguousarray(pid_gains[c0:c1]), pstate, state,
+                        run, rec)
             else:
                 run_mptsc(plant_kind, params, noise, const, lane_tables, work, state, run, rec, 0, n_run)
             states[c0:c1, s] = state.x
@@ -379,7 +382,7 @@ def simulate(
     lanes: int = LANES,
     controller_record: bool = False,
 ) -> BatchResult:
-    """Run every candidate (``params``: list of dicts) on every scenario in one compiled call,
+    """Run every candidate (``params``: list of dicts) on every scenario (:func:`run_batch`),
     ``lanes`` candidates in lockstep (1: one by one; the results are the same bits).
 
     plant_params (S, P), states (C, S, n) start states (changed: the final ones), seeds (C, S),

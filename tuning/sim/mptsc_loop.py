@@ -35,6 +35,7 @@ from mptsc.loop import (
     integrate,
     model_states,
     observe_lanes,
+    observer_start,
     schedule_index,
     state_entry,
     target_entry,
@@ -54,7 +55,7 @@ from tuning.sim.plant_steps import PLANT_VALVE, plant_aux, plant_position
 __all__ = ["run_mptsc"]
 
 
-@njit(cache=True)
+@njit(cache=True, error_model="numpy")
 def run_mptsc(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0,
               k1):  # pragma: no cover - compiled
     """Samples k0 .. k1 − 1 of one MPTSC run of L lanes (module doc).
@@ -67,32 +68,8 @@ def run_mptsc(plant_kind, plant_params, noise, const, lane_tables, work, state, 
     place; ``state.k[0]`` = the next sample on return); run: :class:`RunSlot`; rec:
     :class:`LoopRecord` (lane c fills row ``run.first + c`` of scenario ``run.scenario``).
     """
-    if state.x.shape[0] >= VALVE_LANES_MIN:
-        _run_in_lanes(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0, k1)
-    else:
-        _run_one_by_one(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0, k1)
-
-
-@njit(cache=True, error_model="numpy")
-def _run_in_lanes(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0,
-                  k1):  # pragma: no cover - compiled
-    """:func:`run_mptsc` with the choice of the lane kernel (at least VALVE_LANES_MIN lanes)."""
-    _samples(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0, k1, True)
-
-
-@njit(cache=True)
-def _run_one_by_one(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0,
-                    k1):  # pragma: no cover - compiled
-    """:func:`run_mptsc` with the one-controller step lane by lane (fewer lanes)."""
-    _samples(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0, k1, False)
-
-
-@njit(cache=True, inline="always", error_model="numpy")
-def _samples(plant_kind, plant_params, noise, const, lane_tables, work, state, run, rec, k0, k1,
-             lanes_ctrl):  # pragma: no cover - compiled
-    """The loop of :func:`run_mptsc`; *lanes_ctrl* (a constant of each caller, so each compiles
-    only its own choice): the lane kernel, or the one-controller step lane by lane."""
     n_l = state.x.shape[0]
+    lanes_ctrl = n_l >= VALVE_LANES_MIN  # the lane kernel, else the one-controller step lane by lane
     po = const.obs_phi.shape[0]
     pc = const.target.shape[1]
     pm = model_states(const)
@@ -231,7 +208,18 @@ def _samples(plant_kind, plant_params, noise, const, lane_tables, work, state, r
             state.k[0] = k + 1
             return
         # 4. the observer, the plants, divergence
-        observe_lanes(obs_phi, obs_gamma, obs_L, x_op, u_op, xhat, new, innovation, y, u)
+        if lanes_ctrl:
+            observe_lanes(obs_phi, obs_gamma, obs_L, x_op, u_op, xhat, new, innovation, y, u)
+        else:  # lane by lane, each row summed in a register (observe_lanes' operations, in its order)
+            for c in range(n_l):
+                inno = (y[c] - x_op) - xhat[0, c]
+                for i in range(po):
+                    acc = observer_start(obs_gamma[i], obs_L[i], u[c], u_op, inno)
+                    for m in range(po):
+                        acc += obs_phi[i, m] * xhat[m, c]
+                    new[i, c] = acc
+                for i in range(po):
+                    xhat[i, c] = new[i, c]
         step_plants(plant_kind, plant_params, noise, x, y, alive, u_plant, k, lanes_plant and n_limited == 0,
                     valve_work)
         n_alive -= stop_diverged(rec, run, xhat, y, alive, j)

@@ -3,7 +3,7 @@
 One evaluation = one candidate over the default scenarios of the shipped valve_sim (4 steps of
 0.2 s at 10 kHz: observer + MPTSC in input-rate form + valve). Measured in the same run:
 
-* compiled: ``tuning.sim.closed_loop`` (one compiled call, all scenarios), on one core: the
+* compiled: ``tuning.sim.closed_loop`` (the compiled loop, all scenarios), on one core: the
   scalar loop (one candidate after the other, ``lanes=1``), and the lane loop (``LANES``
   candidates in lockstep, their MPTSC steps, observers and valve RK4 vectorised across them),
   timed interleaved, with
