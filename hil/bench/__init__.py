@@ -1,6 +1,8 @@
 """The bench side: the protocol state machine (:mod:`.endpoint`), the emulated valve bench
 (:mod:`.emulator`, :mod:`.linear_engine`), ``mptsc bench serve``
-(:mod:`.serve`) and the C bench's compiled-in configuration (:mod:`.firmware_config`).
+(:mod:`.serve`), the C bench's compiled-in configuration (:mod:`.firmware_config`) and the
+exported controller on Cortex-M targets under QEMU (:mod:`.target_replay`, :mod:`.target_run`,
+:mod:`.cycle_model`).
 
 Published (loaded lazily): :class:`BenchEndpoint`, :func:`make_engine` (the emulated bench of a
 tuning config), :func:`open_endpoint`, :func:`serve_endpoint` (``serve``: answer on the bus until
@@ -34,7 +36,8 @@ __all__ = [
     "serve_endpoint",
     "write_bench_c_config",
     # sub-modules
-    "emulator", "endpoint", "engine", "firmware_config", "linear_engine", "serve",
+    "cycle_model", "emulator", "endpoint", "engine", "firmware_config", "linear_engine", "serve", "target_replay",
+    "target_run",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
