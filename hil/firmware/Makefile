@@ -39,8 +39,8 @@ endif
 LDLIBS := -lm
 
 # the core: the controller (mptsc.c, expm.c; no HAL), the experiment runner (experiment.c), the
-# protocol state machine (bench.c), the generated configuration (config.c), the sim plant
-CORE := src/crc32.c src/expm.c src/mptsc.c src/experiment.c src/bench.c src/config.c ports/sim_plant.c
+# protocol state machine (bench.c), the XCP slave beside it (xcp.c), the generated configuration (config.c), the sim plant
+CORE := src/crc32.c src/expm.c src/mptsc.c src/experiment.c src/bench.c src/xcp.c src/config.c ports/sim_plant.c
 HEADERS := $(wildcard include/*.h ports/*.h $(UNIT)/*.h) $(GEN)/bench_config.h $(GEN)/bench_config_data.h
 CORE_OBJ := $(patsubst %.c,$(BUILD)/obj/%.o,$(CORE)) $(BUILD)/obj/unit/mptsc_ctrl.o
 PIC_OBJ := $(patsubst %.c,$(BUILD)/pic/%.o,$(CORE)) $(BUILD)/pic/unit/mptsc_ctrl.o
@@ -70,7 +70,7 @@ $(BUILD)/pic/unit/%.o: $(UNIT)/%.c $(HEADERS)
 	@mkdir -p $(dir $@)
 	$(CC) $(CFLAGS_ALL) -fPIC -c $< -o $@
 
-$(BUILD)/mptsc-bench-c: $(CORE_OBJ) $(BUILD)/obj/ports/linux_socketcan.o
+$(BUILD)/mptsc-bench-c: $(CORE_OBJ) $(BUILD)/obj/ports/linux_socketcan.o $(BUILD)/obj/ports/xcp_linux_udp.o
 	$(CC) $(LDFLAGS_ALL) $^ -o $@ $(LDLIBS)
 $(BUILD)/bench-replay: $(CORE_OBJ) $(BUILD)/obj/tools/bench_replay.o
 	$(CC) $(LDFLAGS_ALL) $^ -o $@ $(LDLIBS)

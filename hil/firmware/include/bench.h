@@ -91,6 +91,11 @@ typedef struct bench {
     uint8_t pending[(BENCH_MAX_BLOCKS + 7) / 8]; /* blocks requested, not yet sent */
     int up_block, up_frame;  /* block being sent (-1 none), next frame in it (32 = its CRC) */
     bench_counters_t counters;
+    /* another protocol beside this one (xcp.h): frames outside the window go to on_foreign
+     * first (returns 1 if it took the frame); held_elsewhere: it holds the bench (TAKE refused) */
+    int (*on_foreign)(void *ctx, const bench_frame_t *f);
+    void *foreign_ctx;
+    uint8_t held_elsewhere;
 } bench_t;
 
 /* Initialise *b (everything forgotten, state IDLE). */

@@ -146,8 +146,12 @@ void bench_reset(bench_t *b)
 {
     const bench_hal_t *hal = b->hal;
     uint16_t base = b->base_id, boot = (uint16_t)(b->boot_counter + 1u);
+    int (*on_foreign)(void *, const bench_frame_t *) = b->on_foreign;
+    void *foreign_ctx = b->foreign_ctx;
     hal->safe_state(hal->ctx);
     bench_init(b, hal, base, boot);
+    b->on_foreign = on_foreign; /* the other protocol stays attached */
+    b->foreign_ctx = foreign_ctx;
 }
 
 int bench_running(const bench_t *b) { return b->state == ST_RUNNING; }
@@ -324,7 +328,7 @@ static void dispatch(bench_t *b, int off, const uint8_t *d, uint64_t now, replie
         uint16_t lease_ms = get_u16(d + 6);
         if (b->owner && now >= b->expires_us) b->owner = 0;
         if (sid == 0 || lease_ms < 100 || lease_ms > 60000) err = E_BAD_VALUE;
-        else if (b->owner != 0 && b->owner != sid) err = E_WRONG_SESSION;
+        else if (b->held_elsewhere || (b->owner != 0 && b->owner != sid)) err = E_WRONG_SESSION;
         else err = E_NONE;
         if (err != E_NONE) { add(out, error(b, off, sid, seq, err)); return; }
         b->owner = sid;
@@ -390,6 +394,7 @@ void bench_on_frame(bench_t *b, const bench_frame_t *f)
     b->counters.frames++;
     if (f->flags & (BENCH_FRAME_EXT | BENCH_FRAME_RTR | BENCH_FRAME_ERR | BENCH_FRAME_FD)
         || f->id < b->base_id || f->id >= (uint32_t)b->base_id + 0x20u) {
+        if (b->on_foreign != NULL && b->on_foreign(b->foreign_ctx, f)) return;
         b->counters.foreign++;
         return;
     }
