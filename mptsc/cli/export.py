@@ -1,4 +1,5 @@
-"""``mptsc export PARAMS --format c-header|json``: the tuned controller for a real-time target;
+"""``mptsc export PARAMS --format c-header|json [--simulink]``: the tuned controller for a real-time target (with
+``--simulink`` also its Simulink C API and Legacy Code Tool script, :mod:`mptsc.simulink`);
 ``mptsc export --format bench-c --config CONFIG --out DIR``: the C bench's compiled-in
 configuration (``hil/firmware``; no PARAMS: the bench receives the parameters over CAN)."""
 
@@ -26,6 +27,10 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--out", metavar="FILE",
                         help="output file (default: PARAMS with .h or .json); bench-c: output folder")
     parser.add_argument("--prefix", default="mptsc", help="C identifier prefix (default mptsc)")
+    parser.add_argument("--simulink", action="store_true",
+                        help="with --format c-header: also write PREFIX_simulink.h/.c (PREFIX_init(&s), "
+                             "PREFIX_update(&s, x1, x_ref) -> u, every state in the caller's struct) and "
+                             "PREFIX_simulink.m (the Legacy Code Tool block), beside the header")
     parser.add_argument("--max-mismatch", type=float, default=0.01, metavar="SHARE",
                         help="refuse to write if float32 and float64 choices differ on more than this "
                              "share of validation samples (default 0.01)")
@@ -33,6 +38,8 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    if args.simulink and args.format != "c-header":
+        raise ValueError(f"--simulink: needs --format c-header, not {args.format}")
     if args.format == "bench-c":
         return run_bench_c(args)
     if not args.params:
@@ -45,6 +52,10 @@ def run(args: argparse.Namespace) -> int:
 
     if not re.fullmatch(r"[A-Za-z_][A-Za-z0-9_]*", args.prefix):
         raise ValueError(f"--prefix: not a C identifier: {args.prefix!r}")
+    if args.simulink:
+        from mptsc.simulink import check_simulink_prefix
+
+        check_simulink_prefix(args.prefix)
     params, provenance = read_params_file(args.params)
     if args.config:
         config_path = resolve_config(args.config, what="--config")
@@ -79,8 +90,17 @@ def run(args: argparse.Namespace) -> int:
     out = Path(args.out) if args.out else Path(args.params).with_suffix(suffix)
     text = (c_header(check.tables, args.prefix, provenance, check.loop)
             if args.format == "c-header" else json_export(check.tables, provenance, check.loop))
+    beside: tuple[tuple[str, str], ...] = ()
+    if args.simulink:
+        from mptsc.simulink import simulink_files
+
+        beside = simulink_files(out.name, args.prefix, check.loop, check.tables.models[0],
+                                f"Provenance: params {args.params}, config {config_path.name}").items()
     out.write_text(text, encoding="utf-8")
     print(f"wrote {out}")
+    for name, body in beside:
+        (out.parent / name).write_text(body, encoding="utf-8")
+        print(f"wrote {out.parent / name}")
     return 0
 
 
