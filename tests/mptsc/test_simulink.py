@@ -16,19 +16,29 @@ import pytest
 from mptsc import c_mirror
 from mptsc.export import c_header
 from mptsc.simulink import check_simulink_prefix, simulink_files, state_words
-from tests.mptsc.test_export import GCC, PARAMS, _valve_loop
+from tests.mptsc.test_export import GCC, LOOP_CASES, PARAMS, _valve_loop
 from tests.tuning.tune_helpers import REPO, mptsc
 
 needs_gcc = pytest.mark.skipif(shutil.which("gcc") is None, reason="needs a C compiler")
 F32 = np.float32
 
 
+_LOOPS: dict[str, tuple] = {}
+
+
+def _loop(case: str) -> tuple:
+    """A shipped valve loop (``tests.mptsc.test_export.LOOP_CASES``) with the export tests'
+    parameters: its validation scenarios, the closed-loop batch, loop constants and tables (cached)."""
+    if case not in _LOOPS:
+        _, scenarios, batch, _, const, tset = _valve_loop(case)
+        _LOOPS[case] = (scenarios, batch, const, tset)
+    return _LOOPS[case]
+
+
 @pytest.fixture(scope="module")
 def loop():
-    """The default job's loop (valve_sim.toml: two local models, adaptive set, moved bounds) with
-    the shipped export tests' parameters: set-up, scenarios, the closed-loop batch, constants, tables."""
-    setup, scenarios, batch, _, const, tset = _valve_loop("two-models")
-    return scenarios, batch, const, tset
+    """The default job's loop (valve_sim.toml: two local models, adaptive set, moved bounds)."""
+    return _loop("two-models")
 
 
 def _write(tmp_path, const, tset, prefix="knee"):
@@ -86,16 +96,19 @@ REPLAY_MAIN = """int main(void) {
 
 
 @needs_gcc
-def test_update_replays_the_float32_reference_bit_for_bit(tmp_path, loop):
-    """The controller inputs recorded in the default job's closed loop (every validation sample of
-    two scenarios), replayed open loop through PREFIX_init / PREFIX_update: the same float32 input,
-    model and candidate as the mirror at every sample; the words form (a Simulink work vector)
-    gives the same inputs; the adaptive set and both models are exercised (not vacuous)."""
-    scenarios, batch, const, tset = loop
+@pytest.mark.parametrize("case", list(LOOP_CASES))
+def test_update_replays_the_float32_reference_bit_for_bit(tmp_path, case):
+    """The controller inputs recorded in the closed loop (every validation sample of two scenarios;
+    the default job, and one model on a linear fine grid), replayed open loop through PREFIX_init /
+    PREFIX_update: the same float32 input, model and candidate as the mirror at every sample; the
+    words form (a Simulink work vector) gives the same inputs; many candidates are chosen and, with
+    two local models, both serve (not vacuous)."""
+    scenarios, batch, const, tset = _loop(case)
     files = _write(tmp_path, const, tset)
-    assert files.words == state_words({"MPTSC_PC": 4, "MPTSC_PO": 4, "MPTSC_NP": tset.models[0].gamma.shape[0],
-                                       "MPTSC_NU": 41, "MPTSC_M": tset.models[0].factor.shape[0],
-                                       "MPTSC_N_MODELS": 2}) + 1
+    first = tset.models[0]
+    assert files.words == state_words({"MPTSC_PC": 4, "MPTSC_PO": 4, "MPTSC_NP": first.gamma.shape[0],
+                                       "MPTSC_NU": first.inputs.size, "MPTSC_M": first.factor.shape[0],
+                                       "MPTSC_N_MODELS": tset.n_models}) + 1
     exe = _build(tmp_path, REPLAY_MAIN)
     lines, want = [], []
     for y, ref in _recorded(scenarios, batch):
@@ -107,7 +120,7 @@ def test_update_replays_the_float32_reference_bit_for_bit(tmp_path, loop):
     assert len(got) == len(want) == int(batch.n_steps[:2].sum())
     assert got == want
     assert [float.fromhex(r[3]) for r in rows] == [g[0] for g in got]
-    assert len({g[2] for g in got}) > 5 and {g[1] for g in got} == {0, 1}
+    assert len({g[2] for g in got}) > 5 and {g[1] for g in got} == set(range(tset.n_models))
 
 
 TWO_MAIN = """int main(int argc, char **argv) {
