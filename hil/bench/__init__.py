@@ -7,7 +7,8 @@ exported controller on Cortex-M targets under QEMU (:mod:`.target_replay`, :mod:
 Published (loaded lazily): :class:`BenchEndpoint`, :func:`make_engine` (the emulated bench of a
 tuning config), :func:`open_endpoint`, :func:`serve_endpoint` (``serve``: answer on the bus until
 stopped) and :func:`next_boot_counter`; :func:`load_bench_config` and
-:func:`write_bench_c_config` (``mptsc export --format bench-c``).
+:func:`write_bench_c_config` (``mptsc export --format bench-c``); :func:`write_a2l` (``mptsc export
+--format a2l``, the A2L of a C bench build's XCP slave).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ _LAZY = {
     "next_boot_counter": "hil.bench.serve",
     "load_bench_config": "hil.bench.firmware_config",
     "write_bench_c_config": "hil.bench.firmware_config",
+    "write_a2l": "hil.bench.a2l_export",
 }
 
 __all__ = [
@@ -34,13 +36,15 @@ __all__ = [
     "next_boot_counter",
     "open_endpoint",
     "serve_endpoint",
+    "write_a2l",
     "write_bench_c_config",
     # sub-modules
-    "cycle_model", "emulator", "endpoint", "engine", "firmware_config", "linear_engine", "serve", "target_replay",
-    "target_run",
+    "a2l_export", "cycle_model", "emulator", "endpoint", "engine", "firmware_config", "linear_engine", "serve",
+    "target_replay", "target_run",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
+    from hil.bench.a2l_export import write_a2l
     from hil.bench.emulator import make_engine
     from hil.bench.endpoint import BenchEndpoint
     from hil.bench.firmware_config import load_bench_config, write_bench_c_config

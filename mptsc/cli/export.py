@@ -1,7 +1,9 @@
 """``mptsc export PARAMS --format c-header|json [--simulink]``: the tuned controller for a real-time target (with
 ``--simulink`` also its Simulink C API and Legacy Code Tool script, :mod:`mptsc.simulink`);
 ``mptsc export --format bench-c --config CONFIG --out DIR``: the C bench's compiled-in
-configuration (``hil/firmware``; no PARAMS: the bench receives the parameters over CAN)."""
+configuration (``hil/firmware``; no PARAMS: the bench receives the parameters over CAN);
+``mptsc export --format a2l --config CONFIG --out DIR``: the A2L of that bench build's XCP slave
+(:func:`hil.bench.write_a2l`)."""
 
 from __future__ import annotations
 
@@ -16,11 +18,12 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("params", metavar="PARAMS", nargs="?",
                         help="parameter file (from mptsc front pick); not with --format bench-c")
-    parser.add_argument("--format", choices=("c-header", "json", "bench-c"), default="c-header",
+    parser.add_argument("--format", choices=("c-header", "json", "bench-c", "a2l"), default="c-header",
                         help="c-header: the picked controller as one C99 header (the shared C controller "
                              "unit, float32, with its tables and loop constants); "
                              "json: the same tables as JSON; bench-c: bench_config.h for hil/firmware from "
-                             "a bench or campaign config (default c-header)")
+                             "a bench or campaign config; a2l: DIR/mptsc_bench.a2l, the A2L of that bench "
+                             "build's XCP slave (default c-header)")
     parser.add_argument("--config", metavar="CONFIG",
                         help="tuning config, a file or a shipped config name (default: the config.toml of the run "
                              "named in PARAMS)")
@@ -42,6 +45,8 @@ def run(args: argparse.Namespace) -> int:
         raise ValueError(f"--simulink: needs --format c-header, not {args.format}")
     if args.format == "bench-c":
         return run_bench_c(args)
+    if args.format == "a2l":
+        return run_a2l(args)
     if not args.params:
         raise ValueError(f"PARAMS: --format {args.format} needs a parameter file")
     from mptsc.export import c_header, json_export, operation_counts
@@ -114,4 +119,16 @@ def run_bench_c(args: argparse.Namespace) -> int:
         raise ValueError("--format bench-c needs --config CONFIG (bench or campaign config) and --out DIR")
     for path in write_bench_c_config(resolve_config(args.config, what="--config"), args.out):
         print(f"wrote {path}")
+    return 0
+
+
+def run_a2l(args: argparse.Namespace) -> int:
+    from hil.bench import write_a2l
+    from mptsc.shipped_configs import resolve_config
+
+    if args.params:
+        raise ValueError("PARAMS: --format a2l takes no parameter file (the host writes them over XCP)")
+    if not args.config or not args.out:
+        raise ValueError("--format a2l needs --config CONFIG (bench or campaign config) and --out DIR")
+    print(f"wrote {write_a2l(resolve_config(args.config, what='--config'), args.out)}")
     return 0
