@@ -175,12 +175,22 @@ def read_disassembly(path: Path) -> dict[int, Instruction]:
 
 def trace_addresses(path: Path) -> Iterator[int]:
     """The guest addresses of a QEMU ``-d exec`` log in execution order (``Trace N: host
-    [cs_base/pc/flags/cflags] symbol``; one instruction per line under ``-singlestep``)."""
+    [cs_base/pc/flags/cflags] symbol``; one instruction per line under ``-singlestep``).
+
+    A line repeating the previous address is dropped: QEMU logs a block when it enters it, and
+    under ``-icount`` a block entered when the instruction budget has run out exits before its
+    instruction and is entered (logged) again; a real repeat needs a branch to itself, which
+    the measured code does not have.
+    """
+    last = -1
     with path.open(encoding="utf-8", errors="replace") as log:
         for line in log:
             if line.startswith("Trace "):
                 start = line.index("[") + 1
-                yield int(line[start:].split("/", 2)[1], 16)
+                address = int(line[start:].split("/", 2)[1], 16)
+                if address != last:
+                    yield address
+                last = address
 
 
 def split_samples(addresses: Iterable[int], entry: int) -> list[list[int]]:

@@ -25,11 +25,14 @@ from mptsc import c_mirror
 from mptsc.export import ScheduledTables, c_header
 from mptsc.loop import LoopConstants
 from tuning.front.export_check import export_support
-from tuning.search.config import load_config
+from tuning.search.config import TuneConfig, load_config
 from tuning.search.evaluator import Candidate, SimulationEvaluator
-from tuning.sim.closed_loop import candidate_tables, loop_constants
+from tuning.sim.closed_loop import BatchResult, LoopSetup, candidate_tables, loop_constants
+from tuning.sim.config import Scenario
+from tuning.sim.loop_state import LoopRecord
+from tuning.sim.scenarios import ScenarioArrays
 
-__all__ = ["DEFAULT_PARAMS", "ReplayCase", "compare", "replay_case", "write_sources"]
+__all__ = ["DEFAULT_PARAMS", "ReplayCase", "compare", "replay_case", "step_states", "write_sources"]
 
 #: the shipped default candidate the export and firmware tests use (q11, q22, ζ, λ, t_p [s])
 DEFAULT_PARAMS = {"q11": 3.0, "q22": 1e-5, "zeta": 20.0, "lambda": 0.8, "t_p": 0.002}
@@ -48,6 +51,8 @@ class ReplayCase:
         rows: (n, po + 4) float32: the state before sample k (xhat (po,), u, v_prev), then y, ref.
         index, model: (n,) int: the mirror's candidate and local model at sample k.
         after: (n, po + 1) float32: the mirror's state after sample k (u, then xhat (po,)).
+        z, x_f: (n, pc) float64: the controller state and target the float64 loop's step saw at
+            sample k (the host step benchmark's states).
         n_inputs: candidates per step.
     """
 
@@ -58,6 +63,8 @@ class ReplayCase:
     index: np.ndarray
     model: np.ndarray
     after: np.ndarray
+    z: np.ndarray
+    x_f: np.ndarray
 
     @property
     def n_inputs(self) -> int:
@@ -85,35 +92,63 @@ def _mirror_rows(mirror: c_mirror.LoopMirror, starts: list[tuple[float, float, f
             np.array(after, dtype=F32))
 
 
-def replay_case(config: str | Path, params: dict[str, float] | None = None, n_scenarios: int = 2) -> ReplayCase:
+def _simulate(config: str | Path | TuneConfig, params: dict[str, float] | None, n_scenarios: int
+              ) -> tuple[TuneConfig, LoopSetup, list[Scenario], BatchResult, ScenarioArrays, LoopRecord]:
+    """The float64 Python loop with *params* on the first *n_scenarios* validation scenarios
+    (training ones if none) of *config*, recording what the controller saw: (config, set-up,
+    scenarios, batch, start inputs, record)."""
+    cfg = config if isinstance(config, TuneConfig) else load_config(config)
+    ev = SimulationEvaluator(cfg)
+    scenarios = list(cfg.scenarios.validation or cfg.scenarios.train)[:n_scenarios]
+    batch, arrays = ev.simulate([Candidate("replay", dict(params or DEFAULT_PARAMS))], scenarios,
+                                controller_record=True)
+    seen = batch.record
+    if seen is None:  # pragma: no cover - asked for above
+        raise RuntimeError("the simulation did not record what the controller saw")
+    return cfg, ev.setup, scenarios, batch, arrays, seen
+
+
+def step_states(config: str | Path | TuneConfig, params: dict[str, float] | None = None, n_scenarios: int = 2
+                ) -> tuple[np.ndarray, np.ndarray]:
+    """The controller states z and targets x_f, (n, pc) float64 each, that the float64 loop's step
+    saw along the closed loop of :func:`replay_case` (finite samples only)."""
+    _, _, scenarios, batch, _, seen = _simulate(config, params, n_scenarios)
+    z = np.concatenate([seen.z[0, s, : int(batch.n_steps[s])] for s in range(len(scenarios))])
+    x_f = np.concatenate([seen.x_f[0, s, : int(batch.n_steps[s])] for s in range(len(scenarios))])
+    keep = np.all(np.isfinite(z), axis=1) & np.all(np.isfinite(x_f), axis=1)
+    return np.ascontiguousarray(z[keep]), np.ascontiguousarray(x_f[keep])
+
+
+def replay_case(config: str | Path | TuneConfig, params: dict[str, float] | None = None,
+                n_scenarios: int = 2) -> ReplayCase:
     """The float64 Python loop with *params* (default :data:`DEFAULT_PARAMS`) on the first
-    *n_scenarios* validation scenarios (training ones if none) of the tuning config *config*,
-    and the float32 mirror replayed on what it measured.
+    *n_scenarios* validation scenarios (training ones if none) of the tuning config *config* (a
+    file or a loaded config), and the float32 mirror replayed on what it measured.
 
     Raises:
         ValueError: the config's controller is not one the export carries
-            (:func:`tuning.front.export_check.export_support` names the option), or a run failed.
+            (:func:`tuning.front.export_check.export_support` names the option), or a run diverged.
     """
-    cfg = load_config(config)
+    cfg = config if isinstance(config, TuneConfig) else load_config(config)
     export_support(cfg)
     params = dict(params or DEFAULT_PARAMS)
-    ev = SimulationEvaluator(cfg)
-    setup = ev.setup
-    scenarios = list(cfg.scenarios.validation or cfg.scenarios.train)[:n_scenarios]
-    batch, arrays = ev.simulate([Candidate("replay", params)], scenarios)
+    cfg, setup, scenarios, batch, arrays, seen = _simulate(cfg, params, n_scenarios)
     tables = ScheduledTables(tuple(candidate_tables(setup, params, m) for m in range(setup.n_models)),
                              setup.thresholds)
     const = loop_constants(setup)
     mirror = c_mirror.LoopMirror(const, tables.models, c_mirror.EXPORT)
-    runs = []
+    runs, z, x_f = [], [], []
     for s, sc in enumerate(scenarios):
         n = int(batch.n_steps[s])
         y = batch.y[0, s, :n]
+        z.append(seen.z[0, s, :n])
+        x_f.append(seen.x_f[0, s, :n])
         if not np.all(np.isfinite(y)):
             raise ValueError(f"scenario {sc.name}: the closed loop diverged; nothing to replay")
         runs.append((sc.start, float(arrays.u0[s]), sc.target, y))
     rows, index, model, after = _mirror_rows(mirror, runs)
-    return ReplayCase(Path(str(config)).stem, tables, const, rows, index, model, after)
+    name = Path(str(config)).stem if not isinstance(config, TuneConfig) else "config"
+    return ReplayCase(name, tables, const, rows, index, model, after, np.concatenate(z), np.concatenate(x_f))
 
 
 def _c_floats(values: np.ndarray) -> str:
