@@ -4,7 +4,7 @@
 (:func:`hil.bench.firmware_config.load_bench_config`) and describes what that build's XCP
 slave (``hil/firmware/include/xcp.h``) exposes, from :mod:`hil.protocol.xcp_map`:
 
-* MOD_PAR with the EPK ``MPTSC-<IDENT config hash>`` (:func:`hil.bench.xcp_ids.xcp_epk`), so a
+* MOD_PAR with the EPK ``MPTSC-<IDENT config hash>`` (:func:`hil.protocol.xcp_ids.xcp_epk`), so a
   bench built for another configuration is refused before any experiment;
 * CHARACTERISTICs of the calibration segment (address extension 0): the five parameters as
   FLOAT32_IEEE with the bench's ranges as limits, scenario_id (0 .. scenarios - 1), generation,
@@ -13,7 +13,7 @@ slave (``hil/firmware/include/xcp.h``) exposes, from :mod:`hil.protocol.xcp_map`
   last_error, and the record (extension 2) as an INSTANCE of a sample structure (x_ref, x1, u
   int16 at 0.005 %/LSB, i_coil at 1e-4 A/LSB) with one entry per recordable sample;
 * IF_DATA XCP: PROTOCOL_LAYER (MAX_CTO 8 on CAN, 248 on UDP), XCP_ON_CAN with the bench's ids
-  (:func:`hil.bench.xcp_ids.xcp_can_ids`) and XCP_ON_UDP_IP with the given host and port.
+  (:func:`hil.protocol.xcp_ids.xcp_can_ids`) and XCP_ON_UDP_IP with the given host and port.
 
 No DAQ section: the slave has no DAQ yet.
 """
@@ -23,10 +23,10 @@ from __future__ import annotations
 from pathlib import Path
 
 from hil.bench.firmware_config import load_bench_config
-from hil.bench.xcp_ids import xcp_can_ids, xcp_epk
 from hil.config.ident import ident_config_hash
 from hil.protocol.codec import BenchState, ErrorCode, Limit, Outcome
 from hil.protocol.record import BYTES_PER_SAMPLE
+from hil.protocol.xcp_ids import xcp_can_ids, xcp_epk
 from hil.protocol.xcp_map import CAL_FIELDS, PARAM_RANGES, SEG_CAL, SEG_RECORD, SEG_STATUS, STATUS_FIELDS
 from tuning.sim.sim_model import SimModel
 

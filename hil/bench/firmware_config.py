@@ -35,10 +35,10 @@ from typing import SupportsInt
 import numpy as np
 from pydantic import BaseModel
 
-from hil.bench.xcp_ids import xcp_macros
 from hil.config.emulator import EmulatorConfig, load_emulator_config
 from hil.config.ident import ident_config_hash
 from hil.protocol.codec import dbc_hash
+from hil.protocol.xcp_ids import xcp_macros
 from mptsc.c_unit import c_literal, c_values, loop_initializer, set_initializer
 from mptsc.config_io import read_toml
 from mptsc.input_rate import input_rate_form
@@ -153,7 +153,7 @@ def bench_c_sources(config_path: str | Path) -> dict[str, str]:
         "BCFG_CONFIG_HASH": f"0x{chash:08X}u", "BCFG_DBC_HASH": f"0x{dhash:08X}u",
         "BCFG_ADAPTIVE": int(const.pattern[0] > 0), "BCFG_SHIFT_BOUNDS": int(const.shift_bounds),
     }
-    macros.update(xcp_macros(ecfg.base_id))  # XCP on CAN ids (hil.bench.xcp_ids)
+    macros.update(xcp_macros(ecfg.base_id))  # XCP on CAN ids (hil.protocol.xcp_ids)
     header = head + "#ifndef BENCH_CONFIG_H\n#define BENCH_CONFIG_H\n" + "".join(
         f"#define {k} {v}\n" for k, v in macros.items()) + "#endif\n"
     noise = 0.0

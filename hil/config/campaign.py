@@ -17,6 +17,13 @@
     channel = "vcan0"
     base_id = 0x100
     bitrate = 1000000          # optional; other python-can keywords in bus_kwargs = { ... }
+    [[hil.benches]]            # a bench over XCP (hil.host.xcp_backend; threads backend, pip install 'mptsc[xcp]')
+    name = "bench-x"
+    protocol = "xcp"           # default "mptsc-bench-1.0" (PROTOCOL.md)
+    a2l = "bench.a2l"          # mptsc export --format a2l; relative to the working directory
+    transport = "udp"          # "udp" (host, port; default the A2L's XCP_ON_UDP_IP) or "can" (the bus keys
+    host = "127.0.0.1"         # above; ids from the A2L's XCP_ON_CAN or xcp_master_id / xcp_slave_id)
+    port = 5555
 """
 
 from __future__ import annotations
@@ -54,6 +61,27 @@ class BenchEntry(StrictModel):
     base_id: int = Field(default=0x100, ge=0, le=0x7E0)
     bitrate: int | None = Field(default=None, gt=0)
     bus_kwargs: dict[str, Any] = Field(default_factory=dict)
+    protocol: Literal["mptsc-bench-1.0", "xcp"] = "mptsc-bench-1.0"
+    a2l: str | None = Field(default=None, min_length=1)
+    transport: Literal["udp", "can"] = "can"
+    host: str | None = Field(default=None, min_length=1)
+    port: int | None = Field(default=None, ge=1, le=65535)
+    xcp_master_id: int | None = Field(default=None, ge=0, le=0x7FF)
+    xcp_slave_id: int | None = Field(default=None, ge=0, le=0x7FF)
+
+    @property
+    def needs_bus(self) -> bool:
+        """False for an XCP bench on UDP (no CAN bus to resolve)."""
+        return not (self.protocol == "xcp" and self.transport == "udp")
+
+    @model_validator(mode="after")
+    def _xcp(self) -> BenchEntry:
+        xcp_keys = [k for k in ("a2l", "host", "port", "xcp_master_id", "xcp_slave_id") if getattr(self, k) is not None]
+        if self.protocol != "xcp" and xcp_keys:
+            raise ValueError(f"{', '.join(xcp_keys)}: only for protocol = \"xcp\"")
+        if self.protocol == "xcp" and self.a2l is None:
+            raise ValueError("a2l: protocol = \"xcp\" needs the bench's A2L (mptsc export --format a2l)")
+        return self
 
     @model_validator(mode="after")
     def _base(self) -> BenchEntry:
@@ -138,14 +166,19 @@ def resolve_benches(hil: HilConfig, overrides: Mapping[str, Any] | None = None) 
         ConfigError: a bench's bus is not configured (``hil.benches.N (NAME): ...``), or two
             benches resolve to the same interface, channel and base id.
     """
-    out = []
+    out: list[dict[str, Any]] = []
     for i, b in enumerate(hil.benches):
+        if not b.needs_bus:
+            out.append({})  # XCP on UDP: no bus
+            continue
         try:
             out.append(resolve_bus_config(b.bus_config(), overrides=overrides))
         except ConfigError as exc:
             raise ConfigError(f"hil.benches.{i} ({b.name}): {exc}") from None
-    where = [(str(c["interface"]), str(c.get("channel")), b.base_id) for c, b in zip(out, hil.benches, strict=True)]
+    where = [(str(c.get("interface")), str(c.get("channel")), b.base_id) for c, b in zip(out, hil.benches, strict=True)]
     for i, w in enumerate(where):
+        if not hil.benches[i].needs_bus:
+            continue
         if w in where[:i]:
             j = where.index(w)
             raise ConfigError(f"hil.benches: {hil.benches[j].name} and {hil.benches[i].name} share interface "

@@ -16,6 +16,9 @@ the benches of a campaign config (``configs/hil_vcan.toml``, ``configs/hil_pcan_
 Run directory additions: ``experiments.sqlite`` (every attempt), ``experiments/*.npz`` and / or
 ``*.mf4`` (every measurement, ``[hil] measurement_format``), ``can/*.blf|asc|mf4`` (every frame,
 ``[hil] log_format``) with ``can/<bench>.dbc`` (each bench's DBC with its base id applied).
+
+A bench entry with ``protocol = "xcp"`` is run by :class:`hil.host.xcp_backend.XcpBench` (its
+A2L, transport UDP or CAN), with the same runner, journal and evaluator (threads backend only).
 """
 
 from __future__ import annotations
@@ -27,6 +30,7 @@ from pathlib import Path
 from typing import Any
 
 from hil.config.campaign import (
+    BenchEntry,
     HilConfig,
     load_campaign,
     parse_hil_table,
@@ -39,6 +43,9 @@ from hil.host.journal import Journal
 from hil.host.pool import ThreadBenchPool
 from hil.host.ray_pool import RayBenchPool
 from hil.host.runner import BenchRunner, RetryPolicy
+from hil.host.xcp_backend import XcpBench, target_from_a2l
+from hil.protocol.a2l import read_a2l
+from mptsc.errors import ConfigError
 from tuning.search.config import TuneConfig
 from tuning.search.driver import run_tune
 from tuning.search.parallel import start_ray, stop_ray
@@ -74,6 +81,20 @@ def _policy(hil: HilConfig) -> RetryPolicy:
     return RetryPolicy(**hil.retry.model_dump())
 
 
+def xcp_runner(b: BenchEntry, bus_config: dict[str, Any], config_hash: int, run_dir: str | None,
+               policy: RetryPolicy, measurement_formats: tuple[str, ...]) -> BenchRunner:
+    """The runner of an XCP bench entry (its A2L read here: a damaged one is a one-line error)."""
+    if b.a2l is None:
+        raise ConfigError(f"bench {b.name}: protocol xcp needs a2l")
+    a2l = read_a2l(b.a2l)
+    target = target_from_a2l(a2l, b.transport, host=b.host, port=b.port, bus_config=bus_config,
+                             master_id=b.xcp_master_id, slave_id=b.xcp_slave_id)
+    bench = XcpBench(b.name, a2l, target, config_hash=config_hash, lease_s=policy.lease_s,
+                     timeout_s=max(policy.reply_timeout_s, 0.25))
+    return BenchRunner(b.name, base_id=b.base_id, config_hash=config_hash, run_dir=run_dir, policy=policy,
+                       measurement_formats=measurement_formats, backend=bench)
+
+
 def make_evaluator(config: Campaign | str | Path, run_dir: str | Path | None = None, *,
                    bus_overrides: Mapping[str, Any] | None = None) -> HilEvaluator:
     """The evaluator of a campaign (see module doc). With ``backend = "ray"`` ray must be
@@ -87,12 +108,16 @@ def make_evaluator(config: Campaign | str | Path, run_dir: str | Path | None = N
     h = ident_config_hash(tcfg, hil.bench_settings)
     policy = _policy(hil)
     rd = None if run_dir is None else str(Path(run_dir).resolve())
+    xcp = [b.name for b in hil.benches if b.protocol == "xcp"]
+    if xcp and hil.backend == "ray":
+        raise ConfigError(f"hil.backend: benches {xcp} speak XCP, which runs with backend = \"threads\" only")
     if hil.backend == "ray":
         pool: Any = RayBenchPool([(b.name, cfg, b.base_id) for b, cfg in zip(hil.benches, buses, strict=True)],
                                  config_hash=h, run_dir=rd, policy=policy,
                                  measurement_formats=hil.measurement_formats)
     else:
         pool = ThreadBenchPool([
+            xcp_runner(b, cfg, h, rd, policy, hil.measurement_formats) if b.protocol == "xcp" else
             BenchRunner(b.name, base_id=b.base_id, config_hash=h, bus_config=cfg, run_dir=rd, policy=policy,
                         measurement_formats=hil.measurement_formats)
             for b, cfg in zip(hil.benches, buses, strict=True)
@@ -101,8 +126,9 @@ def make_evaluator(config: Campaign | str | Path, run_dir: str | Path | None = N
 
     def start_logging() -> None:
         if hil.log_frames and rd is not None:
-            logger.append(FrameLogger(rd, [(b.name, b.base_id, cfg) for b, cfg in zip(hil.benches, buses, strict=True)],
-                                      log_formats=hil.log_formats).start())
+            on_bus = [(b.name, b.base_id, cfg) for b, cfg in zip(hil.benches, buses, strict=True) if b.needs_bus]
+            if on_bus:
+                logger.append(FrameLogger(rd, on_bus, log_formats=hil.log_formats).start())
 
     ev = HilEvaluator(SimModel(tcfg, sensor_noise=hil.bench_settings.sensor_noise, run_seed=tcfg.algorithm.seed), pool,
                       settings=hil.bench_settings, screen=hil.screen, run_dir=rd, on_first_run=start_logging)

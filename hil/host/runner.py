@@ -9,6 +9,10 @@ error; ``INTERRUPTED``: bench reboot, lost session, watchdog) and retried up to
 :class:`InfrastructureError` is raised. A limit abort is the
 candidate's fault (``CANDIDATE_FAULT``), never retried. A finished attempt in the journal with
 the same candidate, scenario and float32 parameters is reused, never run again.
+
+The bench is reached by a backend: :class:`hil.host.client.BenchClient` over the runner's bus
+(PROTOCOL.md, the default) or, given as ``backend``, an :class:`hil.host.xcp_backend.XcpBench`
+(``protocol = "xcp"``); the retry policy, the journal and the statuses are the same for both.
 """
 
 from __future__ import annotations
@@ -18,7 +22,7 @@ import logging
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import can
 import numpy as np
@@ -41,6 +45,10 @@ from hil.protocol.bus import open_bus
 from hil.protocol.codec import Outcome
 from hil.protocol.params import BenchParams
 from tuning.errors import InfrastructureError
+
+if TYPE_CHECKING:
+    from hil.host.experiment import Measurement
+    from hil.host.xcp_backend import XcpBench
 
 log = logging.getLogger(f"mptsc.{__name__}")
 
@@ -113,25 +121,31 @@ class BenchRunner:
         session_id: fixed session id (default random).
         measurement_formats: how the journal keeps measurements ("npz", "mf4"; see
             :class:`hil.host.journal.Journal`).
+        backend: an XCP bench (:class:`hil.host.xcp_backend.XcpBench`) instead of PROTOCOL.md
+            over *bus* (then neither *bus* nor *bus_config*).
     """
 
     def __init__(
         self, name: str, *, base_id: int, config_hash: int, bus: can.BusABC | None = None,
         bus_config: dict[str, Any] | None = None, run_dir: str | Path | None = None,
         policy: RetryPolicy | None = None, session_id: int | None = None,
-        measurement_formats: tuple[str, ...] = ("npz",),
+        measurement_formats: tuple[str, ...] = ("npz",), backend: XcpBench | None = None,
     ) -> None:
-        if bus is None and bus_config is None:
+        if backend is None and bus is None and bus_config is None:
             raise ValueError("BenchRunner needs bus or bus_config")
         self.name = name
         self.policy = policy or RetryPolicy()
-        self._own_bus = bus is None
-        self.bus = bus if bus is not None else open_bus(bus_config, windows=[base_id])
-        self.client = BenchClient(
-            self.bus, base_id=base_id, config_hash=config_hash, session_id=session_id,
-            lease_s=self.policy.lease_s, reply_timeout_s=self.policy.reply_timeout_s,
-            max_resends=self.policy.max_resends,
-        )
+        self.backend = backend
+        self._own_bus = bus is None and backend is None
+        self.bus: Any = None
+        self.client: Any = None
+        if backend is None:
+            self.bus = bus if bus is not None else open_bus(bus_config, windows=[base_id])
+            self.client = BenchClient(
+                self.bus, base_id=base_id, config_hash=config_hash, session_id=session_id,
+                lease_s=self.policy.lease_s, reply_timeout_s=self.policy.reply_timeout_s,
+                max_resends=self.policy.max_resends,
+            )
         self.run_dir = None if run_dir is None else Path(run_dir)
         self.measurement_formats = tuple(measurement_formats)
         self._journal: Journal | None = None
@@ -148,6 +162,8 @@ class BenchRunner:
 
     def preflight(self) -> dict[str, Any]:
         """Bench reachable, IDLE, free and hashes equal (else HilError) -> info dict."""
+        if self.backend is not None:
+            return self.backend.preflight()
         info = self.client.preflight(self.policy.preflight_timeout_s)
         return {"bench": self.name, "state": info.state.name, "boot_counter": info.boot_counter,
                 "session_owner": info.session_owner, "config_hash": info.config_hash, "dbc_hash": info.dbc_hash}
@@ -166,6 +182,14 @@ class BenchRunner:
     def _recover(self) -> None:
         """After a failed attempt: give the session back (a bench still running or uploading
         for us drops it); if that fails too, let the lease run out."""
+        if self.backend is not None:
+            try:
+                self.backend.release()
+            except HilError:
+                time.sleep(self.policy.lease_s + 0.2)
+            finally:
+                self.backend.close()
+            return
         try:
             self.client.release()
         except (HilError, can.CanError):
@@ -175,8 +199,32 @@ class BenchRunner:
             self.client.held = False
 
     def _ensure_taken(self) -> None:
-        if not self.client.held:
+        if self.backend is not None:
+            self.backend.connect()
+        elif not self.client.held:
             self.client.take()
+
+    def _experiment(self, bp: BenchParams, job: ScenarioJob) -> Measurement:
+        if self.backend is not None:
+            return self.backend.run_experiment(bp, job.expected_samples,
+                                               result_timeout_s=job.duration_s + self.policy.result_margin_s)
+        return run_experiment(
+            self.client, bp, job.expected_samples, result_timeout_s=job.duration_s + self.policy.result_margin_s,
+            upload_timeout_s=self.policy.upload_timeout_s,
+            upload_kwargs={"timeout_s": self.policy.upload_request_timeout_s},
+        )
+
+    def _held(self) -> bool:
+        return self.backend.held if self.backend is not None else bool(self.client.held)
+
+    def _release(self) -> None:
+        if self.backend is not None:
+            self.backend.release()
+        else:
+            self.client.release()
+
+    def _rx_slices(self) -> int:
+        return 0 if self.client is None else int(self.client.counters.rx_full_slices)
 
     # ------------------------------------------------------------------ API
     def run_scenario(self, candidate_id: str, params: dict[str, float], job: ScenarioJob) -> ScenarioRun:
@@ -202,14 +250,9 @@ class BenchRunner:
                 continue
             exp_id = self._begin(candidate_id, job.index, values)
             self.experiments_run += 1
-            slices0 = self.client.counters.rx_full_slices
+            slices0 = self._rx_slices()
             try:
-                m = run_experiment(
-                    self.client, bp, job.expected_samples,
-                    result_timeout_s=job.duration_s + self.policy.result_margin_s,
-                    upload_timeout_s=self.policy.upload_timeout_s,
-                    upload_kwargs={"timeout_s": self.policy.upload_request_timeout_s},
-                )
+                m = self._experiment(bp, job)
             except (BenchReset, WatchdogAbort) as exc:
                 status, detail = "INTERRUPTED", f"{type(exc).__name__}: {exc}"
             except BenchFault as exc:
@@ -219,8 +262,8 @@ class BenchRunner:
                 status, detail = "TIMEOUT", f"{type(exc).__name__}: {exc}"
             except BaseException as exc:  # KeyboardInterrupt etc.: abort, record, propagate
                 try:
-                    self.client.abort()
-                    self.client.release()
+                    (self.backend or self.client).abort()
+                    self._release()
                 except (HilError, can.CanError, UploadError):
                     pass
                 self._finish(exp_id, "INTERRUPTED", f"{type(exc).__name__}: {exc}", None)
@@ -229,9 +272,9 @@ class BenchRunner:
                 status = "COMPLETE" if m.outcome is Outcome.COMPLETE else "CANDIDATE_FAULT"
                 if status == "COMPLETE" and not exp_id.endswith("/a1"):
                     status = "RETRIED"  # complete after recorded failed attempts (maybe before a resume)
-                ka = self.client.keepalive_stats
+                ka = self.backend.keepalive.stats if self.backend is not None else self.client.keepalive_stats
                 link = {"hb_max_gap_s": round(ka.max_gap_s, 4), "hb_stalls": ka.stalls,
-                        "rx_full_slices": self.client.counters.rx_full_slices - slices0}
+                        "rx_full_slices": self._rx_slices() - slices0}
                 detail = json.dumps({"outcome": m.outcome.name, "limit": m.limit.name, "n": m.n_samples,
                                      **{k: round(v, 6) for k, v in m.timings.items()}, **link})
                 log.info("bench %s: %s %s in %.2f s; heartbeat gap max %.0f ms, %d stall(s), receive backlog "
@@ -254,19 +297,22 @@ class BenchRunner:
         try:
             return [self.run_scenario(candidate_id, params, j) for j in jobs]
         finally:
-            if self.client.held:
+            if self._held():
                 try:
-                    self.client.release()
+                    self._release()
                 except (HilError, can.CanError):
-                    self.client.held = False
+                    if self.client is not None:
+                        self.client.held = False
 
     def close(self) -> None:
         """Release the bench, close the journal and (if opened here) the bus."""
         try:
-            if self.client.held:
-                self.client.release()
+            if self._held():
+                self._release()
         except (HilError, can.CanError):
             pass
+        if self.backend is not None:
+            self.backend.close()
         if self._journal is not None:
             self._journal.close()
             self._journal = None

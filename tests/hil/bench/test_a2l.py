@@ -10,10 +10,10 @@ import subprocess
 import pytest
 
 from hil.bench.a2l_export import a2l_text, write_a2l
-from hil.bench.xcp_ids import check_xcp_can_ids, xcp_can_ids, xcp_epk
 from hil.config.emulator import load_emulator_config
 from hil.config.ident import ident_config_hash
 from hil.protocol.a2l import A2lError, read_a2l
+from hil.protocol.xcp_ids import check_xcp_can_ids, xcp_can_ids, xcp_epk
 from hil.protocol.xcp_map import CAL_BYTES, CAL_FIELDS, PARAM_RANGES, STATUS_BYTES, STATUS_FIELDS
 from mptsc.errors import ConfigError
 from tests.hil.firmware_lib import DEFAULT_CONFIG, FIRMWARE
