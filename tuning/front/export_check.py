@@ -41,7 +41,10 @@ _SCHEMAS: dict[str, type[StrictModel]] = {"controller": ControllerConfig, "obser
 def export_support(cfg: TuneConfig, carried: Mapping[str, frozenset[str]] = LOOP_OPTIONS) -> None:
     """Raise ValueError naming the first controller, observer or model option (set away from
     its default) that the export does not carry (*carried*: the shipped loop's declaration,
-    :data:`mptsc.loop.LOOP_OPTIONS`), or an MPTSC loop the check cannot replay."""
+    :data:`mptsc.loop.LOOP_OPTIONS`), or an MPTSC loop the check cannot replay. Another
+    controller kind (the PID, the linear MPC) is refused first, by its kind."""
+    if cfg.controller.kind != "mptsc":
+        raise ValueError(f"controller.kind: export needs an MPTSC config, got {cfg.controller.kind!r}")
     for section, schema in _SCHEMAS.items():
         values = getattr(cfg, section)
         for name, field in schema.model_fields.items():
@@ -52,8 +55,6 @@ def export_support(cfg: TuneConfig, carried: Mapping[str, frozenset[str]] = LOOP
                 raise ValueError(f"{section}.{name}: not carried by the export (the C header and JSON "
                                  f"hold the local models' tables with their schedule, the adaptive set, "
                                  f"the moved bounds and the observer); nothing written")
-    if cfg.controller.kind != "mptsc":
-        raise ValueError(f"controller.kind: export needs an MPTSC config, got {cfg.controller.kind!r}")
     if not cfg.observer.enabled:
         raise ValueError("observer.enabled: the export check needs the observer-fed loop")
     if cfg.controller.input_set == "adaptive" and cfg.scenarios.pre_roll_s > 0:

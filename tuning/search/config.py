@@ -29,6 +29,7 @@ from mptsc.config_io import (
 )
 from mptsc.parameters import MPTSC_PARAMETERS
 from tuning.sim.config import SimConfig, resolve_files
+from tuning.sim.mpc import MPC_PARAMETERS
 from tuning.sim.pid import PID_PARAMETERS
 
 __all__ = [
@@ -38,7 +39,8 @@ __all__ = [
 ]
 
 #: Decision variables of each controller kind, in decision-vector order.
-DECISION_NAMES: dict[str, tuple[str, ...]] = {"mptsc": MPTSC_PARAMETERS, "pid": PID_PARAMETERS}
+DECISION_NAMES: dict[str, tuple[str, ...]] = {"mptsc": MPTSC_PARAMETERS, "pid": PID_PARAMETERS,
+                                              "mpc": MPC_PARAMETERS}
 
 
 class RunConfig(StrictModel):
@@ -137,6 +139,10 @@ class TuneConfig(SimConfig):
                 raise ValueError("decision.lambda.lower: must be > 0")
             if len(self.controller.q_diag) < 2:
                 raise ValueError("controller.q_diag: needs at least 2 entries")
+        if self.controller.kind == "mpc":
+            _check_mpc_decisions(self.decision)
+            if len(self.controller.q_diag) < 2:
+                raise ValueError("controller.q_diag: needs at least 2 entries")
         return self
 
     @property
@@ -150,6 +156,23 @@ class TuneConfig(SimConfig):
         longest = max(s.duration_s for s in self.scenarios.train)
         limit = self.constraints.overshoot_pct_max
         return [longest, longest, 2.0 * limit if limit else 50.0]
+
+
+def _check_mpc_decisions(decision: Mapping[str, DecisionVariable]) -> None:
+    """The MPC's decision bounds (tuning/sim/mpc.py): weights >= 0 (the move weight > 0), every
+    horizon >= 1 sample and every block count within the horizon (both decoded by rounding)."""
+    for n in ("q11", "q22"):
+        if decision[n].lower < 0:
+            raise ValueError(f"decision.{n}.lower: must be >= 0")
+    if decision["r_move"].lower <= 0:
+        raise ValueError("decision.r_move.lower: the move weight must be > 0")
+    if round(decision["horizon"].lower) < 1:
+        raise ValueError("decision.horizon.lower: the horizon must round to >= 1 sample")
+    if decision["n_blocks"].lower < 0.5:
+        raise ValueError("decision.n_blocks.lower: must round to >= 1 block")
+    if round(decision["n_blocks"].upper) > round(decision["horizon"].lower):
+        raise ValueError("decision.n_blocks.upper: must not exceed decision.horizon.lower (blocks within the "
+                         "shortest horizon)")
 
 
 def validate_config(data: dict[str, Any], base: Path | Sequence[Path] | None = None) -> TuneConfig:

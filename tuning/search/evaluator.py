@@ -57,6 +57,9 @@ class EvaluationResult:
     metrics: np.ndarray | None = None  # (n, len(METRIC_NAMES)) aggregated
     wall_time: np.ndarray | None = None  # (n,) s per candidate (chunk time / chunk size)
     worker: list[str] = field(default_factory=list)
+    #: kind = "mpc": samples whose QP failed (input held) per candidate, over its scenarios (n,)
+    #: int64; None for the other controllers
+    qp_fallbacks: np.ndarray | None = None
 
 
 #: called after each finished chunk with (indices into the candidate list, its result)
@@ -119,6 +122,7 @@ class SimulationEvaluator:
         per_all = np.zeros((n, len(scenarios), 6))  # per candidate and scenario
         good = np.zeros(n, dtype=bool)
         good[ok_idx] = True
+        fallbacks = np.zeros(n, dtype=np.int64) if self.cfg.controller.kind == "mpc" else None
         for s, sc in enumerate(scenarios):
             per_all[~good, s] = penalty_metrics(sc.duration_s, sc.target - sc.start, self.settings)
         if ok_idx:
@@ -132,12 +136,14 @@ class SimulationEvaluator:
                 m[~fine] = penalty_metrics(ns * batch.dt, sc.target - sc.start, self.settings)
                 per_all[ok_idx, s] = m
                 good[ok_idx] &= fine
+            if fallbacks is not None and batch.qp_fallbacks is not None:
+                fallbacks[ok_idx] = batch.qp_fallbacks.sum(axis=1)
         statuses = [Status.COMPLETE if g else Status.CANDIDATE_FAULT for g in good]
         F, G, metrics = score(per_all, ~good, self.cfg)
         wall = (time.perf_counter() - t0) / max(n, 1)
         return EvaluationResult(
             F=F, G=G, statuses=statuses, trace_refs=[c.id for c in candidates], metrics=metrics,
-            wall_time=np.full(n, wall), worker=[worker_name()] * n,
+            wall_time=np.full(n, wall), worker=[worker_name()] * n, qp_fallbacks=fallbacks,
         )
 
 

@@ -116,7 +116,9 @@ def merge(results: dict[int, EvaluationResult], n: int) -> EvaluationResult:
     wk = sum((results[k].worker for k in order), [])
     if F.shape[0] != n:  # a chunk went missing: never tell the algorithm a partial generation
         raise RuntimeError(f"merge: {F.shape[0]} results for {n} candidates")
-    return EvaluationResult(F, G, st, tr, M, W, wk)
+    fb = [f for k in order if (f := results[k].qp_fallbacks) is not None]
+    qp_fallbacks: np.ndarray | None = np.concatenate(fb) if len(fb) == len(order) else None
+    return EvaluationResult(F, G, st, tr, M, W, wk, qp_fallbacks)
 
 
 #: Our packages: shipped to every node of a cluster through ray's runtime_env (py_modules).

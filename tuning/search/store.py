@@ -86,8 +86,11 @@ class Store:
         )
         self.con.execute(
             "CREATE TABLE IF NOT EXISTS evaluations (id TEXT PRIMARY KEY, gen INTEGER, idx INTEGER, "
-            f"x TEXT, {cols}, status TEXT, wall_time REAL, worker TEXT, created REAL)"
+            f"x TEXT, {cols}, status TEXT, wall_time REAL, worker TEXT, created REAL, qp_fallbacks INTEGER)"
         )
+        have = {row[1] for row in self.con.execute("PRAGMA table_info(evaluations)")}
+        if "qp_fallbacks" not in have:  # an archive from before the column: rows keep NULL
+            self.con.execute("ALTER TABLE evaluations ADD COLUMN qp_fallbacks INTEGER")
         self.con.execute("CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT)")
         self.con.execute(
             "CREATE TABLE IF NOT EXISTS generations (gen INTEGER PRIMARY KEY, n_evals INTEGER, "
@@ -161,10 +164,19 @@ class Store:
                 + tuple(float(v) for v in result.G[k])
                 + tuple(float(v) for v in m)
                 + (result.statuses[k].value, float(result.wall_time[k]), result.worker[k], now)
+                + (None if result.qp_fallbacks is None else int(result.qp_fallbacks[k]),)
             )
+        columns = ", ".join(f'"{c}"' for c in self._columns())
         n_cols = len(rows[0]) if rows else 0
         with sqlite_errors_named(self.path), self.con:
-            self.con.executemany(f"INSERT INTO evaluations VALUES ({','.join('?' * n_cols)})", rows)
+            self.con.executemany(f"INSERT INTO evaluations ({columns}) VALUES ({','.join('?' * n_cols)})", rows)
+
+    def _columns(self) -> list[str]:
+        """The evaluation columns in the order :meth:`add` writes them (by name: an archive
+        whose ``qp_fallbacks`` column was added later has it last, as a new one)."""
+        return (["id", "gen", "idx", "x", *self.var_names, *[f"f_{n}" for n in OBJECTIVE_NAMES],
+                 *[f"g_{n}" for n in self.constraint_names], *[f"m_{n}" for n in METRIC_NAMES],
+                 "status", "wall_time", "worker", "created", "qp_fallbacks"])
 
     def all(self) -> tuple[list[str], np.ndarray, np.ndarray, np.ndarray, list[str]]:
         """(ids, params (n, n_var) natural units, F, G, statuses) in insertion order."""

@@ -24,6 +24,8 @@ from numba import njit
 from numba.typed import List
 
 from mptsc.adaptive_inputs import FIXED_SET, adaptive_inputs, adaptive_pattern
+from mptsc.condensed_mpc import CondensedQp, SoftBox
+from mptsc.daqp_qp import DaqpQp
 from mptsc.errors import ConfigError
 from mptsc.input_rate import InputRateModel, input_rate_form
 from mptsc.inputs import equidistant_inputs
@@ -31,7 +33,9 @@ from mptsc.kernel import ControllerTables, assemble_tables, new_workspace
 from mptsc.loop import LoopConstants
 from mptsc.prediction import PredictionMode, prediction_matrices, ramp_then_hold
 from tuning.sim.estimator import build_observer
-from tuning.sim.loop_state import LoopRecord, RunSlot, new_record, start_state
+from tuning.sim.loop_state import STATUS_DIVERGED, LoopRecord, RunSlot, new_record, start_state
+from tuning.sim.mpc import candidate_qps
+from tuning.sim.mpc_loop import run_mpc
 from tuning.sim.mptsc_loop import run_mptsc
 from tuning.sim.pid import N_STATE as PID_STATES
 from tuning.sim.pid_loop import run_pid
@@ -151,7 +155,7 @@ class LoopSetup:
     model_A: np.ndarray  # controller model (p, p)
     model_B: np.ndarray
     dt: float
-    kind: str  # "mptsc" | "pid"
+    kind: str  # "mptsc" | "pid" | "mpc"
     input_rate: bool
     observer_on: bool
     inputs: np.ndarray
@@ -187,6 +191,11 @@ class LoopSetup:
     #: per local model (M,): prediction points over which a candidate rate acts before its input
     #: is held (mptsc.prediction.ramp_then_hold); 0: the whole horizon
     ramp_points: tuple[int, ...]
+    #: the bounds of the controller's move (input-rate form: [v_min, v_max] %/s, else [u_min,
+    #: u_max] %): the MPC's hard input bounds
+    move_bounds: tuple[float, float] = (-math.inf, math.inf)
+    #: kind = "mpc": the soft state box (None: hard)
+    mpc_soft: SoftBox | None = None
 
     @property
     def n_models(self) -> int:
@@ -267,7 +276,8 @@ def make_setup(cfg, model_A, model_B, plant_kind, x_op=0.0, u_op=0.0, extra_mode
         shift_bounds=bool(c.bound_applied_input and c.input_rate and cfg.observer.disturbance),
         ctrl_models=ctrl_models, eq1_set=np.ascontiguousarray(np.array(eq_rows, float)),
         thresholds=np.asarray(thresholds, dtype=np.float64).reshape(-1),
-        ff_x=ff_x, ff_u=ff_u, ramp_points=c.ramp_points_per_model(len(ctrl_models)),
+        ff_x=ff_x, ff_u=ff_u, ramp_points=c.ramp_points_per_model(len(ctrl_models)), move_bounds=(float(lo), float(hi)),
+        mpc_soft=SoftBox(c.mpc.slack_linear, c.mpc.slack_quadratic) if c.mpc.soft_state else None,
     )
 
 
@@ -366,6 +376,8 @@ class BatchResult:
     #: what the controller saw (:class:`tuning.sim.loop_state.LoopRecord`'s z, x_f, model,
     #: v_prev; sample axis of length 0 unless ``simulate(..., controller_record=True)``)
     record: LoopRecord | None = None
+    #: kind = "mpc": samples whose QP failed (the input held), (C, S) int64; None otherwise
+    qp_fallbacks: np.ndarray | None = None
 
 
 def simulate(
@@ -403,8 +415,64 @@ def simulate(
     targets = np.asarray(targets, float)
     scen = BatchScenarios(np.ascontiguousarray(plant_params, dtype=np.float64), np.asarray(u0, float), starts,
                           targets, feedforward(setup, starts), feedforward(setup, targets), n_steps, n_pre)
-    run_batch(setup.plant_kind, scen, np.ascontiguousarray(states, dtype=np.float64),
-              np.ascontiguousarray(seeds, dtype=np.int64), stacked_tables(setup, params), setup.kind == "pid",
-              pid_gains, loop_constants(setup), rec, int(lanes))
+    fallbacks = None
+    if setup.kind == "mpc":
+        fallbacks = run_mpc_batch(setup, params, scen, np.ascontiguousarray(states, dtype=np.float64),
+                                  np.ascontiguousarray(seeds, dtype=np.int64), loop_constants(setup), rec, int(lanes))
+    else:
+        run_batch(setup.plant_kind, scen, np.ascontiguousarray(states, dtype=np.float64),
+                  np.ascontiguousarray(seeds, dtype=np.int64), stacked_tables(setup, params), setup.kind == "pid",
+                  pid_gains, loop_constants(setup), rec, int(lanes))
     return BatchResult(y=rec.y, x=rec.x, u=rec.u, xhat=rec.xhat, aux=rec.aux, status=rec.status, n_steps=n_steps,
-                       dt=dt, record=rec if controller_record else None)
+                       dt=dt, record=rec if controller_record else None, qp_fallbacks=fallbacks)
+
+
+def run_mpc_batch(setup: LoopSetup, params: list[dict], scen: BatchScenarios, states: np.ndarray,
+                  seeds: np.ndarray, const: LoopConstants, rec: LoopRecord, lanes: int) -> np.ndarray:
+    """:func:`run_batch` for ``kind = "mpc"``: every candidate (MPC params dicts,
+    :mod:`tuning.sim.mpc`) on every scenario, ``lanes`` candidates per run of
+    :func:`tuning.sim.mpc_loop.run_mpc`, each with one DAQP workspace per local model, made
+    anew for every scenario (the warm start begins cold on each run). A candidate whose QPs
+    cannot be built (no DARE solution, DAQP's setup refuses its H) is marked diverged on every
+    scenario (a candidate fault). Returns the
+    failed (held) samples (C, S) int64."""
+    n_c, n_s = states.shape[0], states.shape[1]
+    fallbacks = np.zeros((n_c, n_s), dtype=np.int64)
+    qps: list[list[CondensedQp] | None] = []
+    for prm in params:
+        try:
+            candidate = candidate_qps(setup, prm)
+            for qp in candidate:  # DAQP's setup once here, so a candidate it refuses is known up front
+                DaqpQp(qp)
+            qps.append(candidate)
+        except ValueError:
+            qps.append(None)
+    n_lane = max(1, lanes)
+    for c0 in range(0, n_c, n_lane):
+        c1 = min(c0 + n_lane, n_c)
+        n_l = c1 - c0
+        for s in range(n_s):
+            params_s = scen.plant_params[s]
+            n_run = scen.n_pre + int(scen.n_steps[s])
+            std = float(params_s[LINEAR_NOISE_INDEX]) if setup.plant_kind == PLANT_LINEAR else 0.0
+            noise = np.zeros((n_l, n_run if std > 0.0 else 0))
+            if std > 0.0:
+                for c in range(n_l):
+                    draw_noise(seeds[c0 + c, s], std, noise[c])
+            run = RunSlot(s, c0, float(scen.starts[s]), float(scen.targets[s]), float(scen.ff_starts[s]),
+                          float(scen.ff_targets[s]), scen.n_pre, int(scen.n_steps[s]))
+            state = start_state(setup.plant_kind, params_s, np.ascontiguousarray(states[c0:c1, s]), const, run,
+                                np.full(n_l, scen.u0[s]))
+            lane_qps: list[list[DaqpQp]] = []
+            for c in range(n_l):
+                built = qps[c0 + c]
+                if built is None:
+                    state.alive[c] = False
+                    rec.status[c0 + c, s] = STATUS_DIVERGED
+                    lane_qps.append([])
+                else:
+                    lane_qps.append([DaqpQp(qp) for qp in built])
+            fallbacks[c0:c1, s] = run_mpc(setup.plant_kind, params_s, noise, const, lane_qps, setup.x_min,
+                                          setup.x_max, state, run, rec)
+            states[c0:c1, s] = state.x
+    return fallbacks

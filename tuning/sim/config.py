@@ -19,7 +19,7 @@ from mptsc.config_io import StrictModel, resolve_path
 from mptsc.errors import ConfigError
 
 __all__ = [
-    "ConstraintsConfig", "ControllerConfig", "MetricsConfig", "ModelConfig", "ObserverConfig",
+    "ConstraintsConfig", "ControllerConfig", "MetricsConfig", "ModelConfig", "MpcConfig", "ObserverConfig",
     "PlantConfig", "Scenario", "ScenarioConfig", "SimConfig", "resolve_files",
 ]
 
@@ -48,8 +48,23 @@ class ModelConfig(StrictModel):
     source: str = "plant"
 
 
+class MpcConfig(StrictModel):
+    """``[controller.mpc]``: the options of the linear MPC (``kind = "mpc"``; tuning/sim/mpc.py,
+    mptsc/condensed_mpc.py). Its weights, horizon and blocking are decision variables."""
+
+    #: soften the state box (one slack per bounded state, the largest violation over the
+    #: horizon); false: the box is hard (a sample whose QP is infeasible holds its input)
+    soft_state: bool = False
+    #: soft box: linear penalty per unit of slack (state units, e.g. % input)
+    slack_linear: float = Field(default=1e3, ge=0.0)
+    #: soft box: quadratic penalty per unit of slack squared
+    slack_quadratic: float = Field(default=1e3, gt=0.0)
+
+
 class ControllerConfig(StrictModel):
-    kind: Literal["mptsc", "pid"] = "mptsc"
+    #: "mptsc" (the trajectory-set controller), "pid" (the baseline), "mpc" (a condensed linear
+    #: MPC solved by DAQP every sample, ``[controller.mpc]``)
+    kind: Literal["mptsc", "pid", "mpc"] = "mptsc"
     input_rate: bool = True
     n_u: int = Field(default=41, ge=2)
     n_points: int = Field(default=5, ge=1)
@@ -92,6 +107,8 @@ class ControllerConfig(StrictModel):
     #: minus the linear model's, so the disturbance state carries only the residual
     #: (tuning.sim.closed_loop.feedforward); false: the paper's linear model alone
     static_map_feedforward: bool = False
+    #: the linear MPC's options (kind = "mpc")
+    mpc: MpcConfig = Field(default_factory=MpcConfig)
 
     def ramp_points_per_model(self, n_models: int) -> tuple[int, ...]:
         """``ramp_points`` as one value per local model (n_models >= 1); a list must have one
@@ -118,6 +135,12 @@ class ControllerConfig(StrictModel):
             raise ValueError("v_min must be < v_max")
         if self.static_map_feedforward and not self.input_rate:
             raise ValueError("static_map_feedforward: needs input_rate = true")
+        if self.kind == "mpc":
+            for name in ("static_map_feedforward", "ramp_points"):
+                if getattr(self, name) != type(self).model_fields[name].get_default():
+                    raise ValueError(f"{name}: not used by kind = 'mpc' (an MPTSC option)")
+            if self.input_set != "equidistant":
+                raise ValueError("input_set: not used by kind = 'mpc' (an MPTSC option)")
         ramps = self.ramp_points if isinstance(self.ramp_points, list) else [self.ramp_points]
         if not ramps or any(n < 0 or n > self.n_points for n in ramps):
             raise ValueError(f"ramp_points: every value must be within 0 .. n_points = {self.n_points}"
