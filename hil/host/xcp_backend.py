@@ -21,8 +21,10 @@ thread). Every XCP command of one master goes through one lock. pyxcp's error ha
 switched off (``General.disable_error_handling``: its retries and exits are not ours); its
 errors become :mod:`hil.errors` with one-line messages naming the bench.
 
-Transports: ``udp`` (host, port) and ``can`` (pyxcp's python-can transport with the A2L's
-XCP_ON_CAN ids, or ``xcp_master_id`` / ``xcp_slave_id``).
+Transports: ``udp`` (host, port) and ``can``: pyxcp's CAN transport on a bus that
+:func:`hil.protocol.bus.open_bus` opens (python-can's configuration resolution), one bus per
+master, read by nothing else (pyxcp reads it in its own thread and drops what fails its filter
+on the A2L's XCP_ON_CAN slave id, or ``xcp_slave_id``).
 """
 
 from __future__ import annotations
@@ -51,7 +53,8 @@ from hil.errors import (
 from hil.host.experiment import Measurement
 from hil.host.keepalive import KeepAlive
 from hil.protocol.a2l import A2lError, A2lInfo, read_a2l
-from hil.protocol.codec import BenchState, ErrorCode, Limit, Outcome
+from hil.protocol.bus import open_bus, resolve_bus_config
+from hil.protocol.codec import ID_SPAN, BenchState, ErrorCode, Limit, Outcome
 from hil.protocol.params import BenchParams
 from hil.protocol.record import BYTES_PER_SAMPLE, decode_record
 from hil.protocol.xcp_ids import xcp_epk
@@ -143,13 +146,11 @@ def _pyxcp_config(target: XcpTarget, timeout_s: float) -> SimpleNamespace:
         c.Eth.port = target.port
         c.Eth.protocol = "UDP"
     else:
-        bus = dict(target.bus_config or {})
-        c.Transport.layer = "CAN"
-        c.Can.interface = str(bus.pop("interface", "socketcan"))
-        if "channel" in bus:
-            c.Can.channel = str(bus.pop("channel"))
-        if "bitrate" in bus:
-            c.Can.bitrate = int(bus.pop("bitrate"))
+        c.Transport.layer = "CAN"  # the bus itself is handed to pyxcp (XcpBench.connect)
+        resolved = resolve_bus_config(target.bus_config)
+        c.Can.interface = str(resolved.get("interface"))
+        if resolved.get("channel") is not None:
+            c.Can.channel = str(resolved["channel"])
         c.Can.can_id_master = target.master_id
         c.Can.can_id_slave = target.slave_id
         c.Can.max_dlc_required = True
@@ -193,6 +194,7 @@ class XcpBench:
             raise A2lError(f"{self.a2l.path}: no CHARACTERISTIC {missing[0]} (bench {name})")
         self._lock = threading.Lock()
         self._master: Any = None
+        self._bus: Any = None
         self._generation = int(time.time()) & 0xFFFF0000  # distinct from a previous host's
         self._alive = 0
         self.keepalive = KeepAlive(self._host_alive, period_s=lease_s / 10, stall_s=lease_s / 2)
@@ -232,6 +234,11 @@ class XcpBench:
         m = self._master
         return bytes(self._call(f"SHORT_UPLOAD {name}", lambda: m.shortUpload(item.size, item.address, item.ext)))
 
+    def _shutdown_bus(self) -> None:
+        if self._bus is not None:
+            self._bus.shutdown()
+        self._bus = None
+
     def _host_alive(self) -> None:
         self._alive = (self._alive + 1) & 0xFFFFFFFF
         self._write("host_alive", struct.pack("<I", self._alive))
@@ -250,12 +257,21 @@ class XcpBench:
         if self.held:
             return
         _route_pyxcp_logs()
-        master = Master("eth" if self.target.transport == "udp" else "can",
-                        config=_pyxcp_config(self.target, self.timeout_s))
+        bus = None
+        if self.target.transport == "can":  # one bus for this master, filtered to the slave id's window
+            bus = open_bus(self.target.bus_config, windows=[self.target.slave_id & ~(ID_SPAN - 1)])
+        self._bus = bus
+        try:
+            master = Master("eth" if bus is None else "can", config=_pyxcp_config(self.target, self.timeout_s),
+                            transport_layer_interface=bus)
+        except BaseException:
+            self._shutdown_bus()
+            raise
         try:
             master.transport.connect()
         except OSError as exc:
             master.close()
+            self._shutdown_bus()
             raise BenchTimeout(f"bench {self.name}: cannot open XCP transport: {exc}") from None
         self._master = master
         try:
@@ -330,6 +346,7 @@ class XcpBench:
             if self._master is not None:
                 self._master.close()
             self._master = None
+            self._shutdown_bus()
             self.held = False
             self.epk_checked = False
 
