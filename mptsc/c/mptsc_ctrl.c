@@ -41,12 +41,134 @@ static int mptsc_choose_index(const mptsc_real_t *costs, const mptsc_real_t *vio
     return best;
 }
 
-MPTSC_API int mptsc_select(const mptsc_tables_t *t, const mptsc_candidates_t *c, const mptsc_real_t *x,
-                           const mptsc_real_t *x_f, mptsc_work_t *w)
+/* The point-by-point violation sums of every candidate (a step whose predictions are finite):
+ * sum over l, then over the bounded states, of max(0, xh - hi, lo - xh), xh = b + u gamma. */
+static void mptsc_summed_violation(const mptsc_tables_t *t, const mptsc_candidates_t *c, const mptsc_work_t *w,
+                                   mptsc_real_t *violation)
+{
+    int l, n, j;
+    for (j = 0; j < MPTSC_NU; ++j) violation[j] = (mptsc_real_t)0;
+    for (l = 0; l < MPTSC_NP; ++l) {
+        for (n = 0; n < c->n_bounded; ++n) {
+            const int ii = c->bounded[n];
+            const mptsc_real_t bl = w->b[l][ii], g = t->gamma[l][ii], lo = c->x_min[ii], hi = c->x_max[ii];
+            for (j = 0; j < MPTSC_NU; ++j) {
+                const mptsc_real_t xh = bl + c->inputs[j] * g, a = xh - hi, d = lo - xh;
+                mptsc_real_t v = 0;
+                if (a > v) v = a;
+                if (d > v) v = d;
+                violation[j] += v;
+            }
+        }
+    }
+}
+
+/* The feasible input interval of a step whose predictions are finite (mptsc.kernel's
+ * _feasible_interval in this precision): every u with in[0] < u < in[1] keeps every bounded
+ * prediction fl(b + fl(u gamma)) within its bounds, every finite u < out[0] or u > out[1] has
+ * one outside. fl(b + fl(u gamma)) is monotone in u, so per point and bounded state the inputs
+ * it keeps within [lo, hi] form an interval with ends (lo - b)/gamma, (hi - b)/gamma up to
+ * rounding; the margin MPTSC_MARGIN (|b| + |lo| + |hi|) / |gamma| exceeds that rounding (a few
+ * ulp of those magnitudes) by more than 100x. Returns 0 when nothing can be claimed (bounds
+ * NaN or crossed, gamma too small to invert): the caller sums. Divisions: one per point and
+ * bounded state, none per candidate. */
+static int mptsc_feasible_interval(const mptsc_tables_t *t, const mptsc_candidates_t *c, const mptsc_work_t *w,
+                                   mptsc_real_t in[2], mptsc_real_t out[2])
+{
+    const mptsc_real_t inf = (mptsc_real_t)INFINITY, zero = (mptsc_real_t)0;
+    mptsc_real_t lower = -inf, upper = inf, spread = zero, scale_max = zero, scale_min = inf, m, cap;
+    int derived = 1, l, n;
+    for (l = 0; l < MPTSC_NP; ++l) {
+        for (n = 0; n < c->n_bounded; ++n) {
+            const int ii = c->bounded[n];
+            const mptsc_real_t lo = c->x_min[ii], hi = c->x_max[ii], bl = w->b[l][ii], g = t->gamma[l][ii];
+            mptsc_real_t inv, scale, size, t_lo, t_hi;
+            if (!(lo <= hi)) derived = 0;
+            if (g == zero) { /* xh = b for every finite u: all inside or all outside */
+                if (!(lo <= bl && bl <= hi)) lower = inf;
+                continue;
+            }
+            inv = (mptsc_real_t)1 / g;
+            scale = MPTSC_RABS(inv);
+            size = MPTSC_RABS(bl) + (lo > -inf ? MPTSC_RABS(lo) : zero) + (hi < inf ? MPTSC_RABS(hi) : zero);
+            if (size * scale > spread) spread = size * scale;
+            if (scale > scale_max) scale_max = scale;
+            if (scale < scale_min) scale_min = scale;
+            t_lo = (lo - bl) * inv;
+            t_hi = (hi - bl) * inv;
+            if ((t_lo < t_hi ? t_lo : t_hi) > lower) lower = t_lo < t_hi ? t_lo : t_hi;
+            if ((t_lo > t_hi ? t_lo : t_hi) < upper) upper = t_lo > t_hi ? t_lo : t_hi;
+        }
+    }
+    m = MPTSC_MARGIN * spread + MPTSC_TINY * scale_max + MPTSC_TINY;
+    if (!(m < MPTSC_MARGIN_LIMIT)) derived = 0;
+    cap = MPTSC_SAFE_MAGNITUDE * scale_min;
+    in[0] = lower + m > -cap ? lower + m : -cap;
+    in[1] = upper - m < cap ? upper - m : cap;
+    out[0] = lower - m;
+    out[1] = upper + m;
+    return derived;
+}
+
+/* One candidate's term at one point: w (sum_q (z_q + u h_q)^2) + (r u) u, w = zeta where the
+ * prediction of x1 crosses the reference (its offset a0 + u g0 from x_ref has the sign opposite
+ * to side), else 1; with_effort 0 leaves the effort out (r = 0: it is +0 for every finite u,
+ * and adding +0 changes at most the sign of a zero). */
+static mptsc_real_t mptsc_term(mptsc_real_t u, mptsc_real_t a0, mptsc_real_t g0, mptsc_real_t side,
+                               mptsc_real_t zeta, const mptsc_real_t *zq, const mptsc_real_t *hq, mptsc_real_t r,
+                               int with_effort)
+{
+    const mptsc_real_t wt = (a0 + u * g0) * side < (mptsc_real_t)0 ? zeta : (mptsc_real_t)1;
+    mptsc_real_t square = (mptsc_real_t)0, term;
+    int q;
+    for (q = 0; q < MPTSC_M; ++q) {
+        const mptsc_real_t e = zq[q] + u * hq[q];
+        square += e * e;
+    }
+    term = wt * square;
+    if (with_effort) term += r * u * u;
+    return term;
+}
+
+/* The cost of every candidate, one pass over the candidates per point (the point's numbers in
+ * registers, one load and store of the running cost per candidate and point):
+ * costs[j] = sum_l weight_l term_l(u_j), added in the order of l (the mirror's and the kernel's
+ * order; the first term is stored, not added to 0, which changes at most the sign of a zero). */
+static void mptsc_costs(const mptsc_tables_t *t, const mptsc_candidates_t *c, const mptsc_work_t *w,
+                        const mptsc_real_t *x, const mptsc_real_t *x_f, mptsc_real_t *costs)
 {
     const mptsc_real_t x_ref = x_f[0], side = x[0] - x_ref, r = t->r, zeta = t->zeta;
     const mptsc_real_t *inputs = c->inputs;
-    int safe = 1, l, i, k, q, j, n;
+    int l, q, j;
+    for (l = 0; l < MPTSC_NP; ++l) {
+        const mptsc_real_t weight = t->weights[l], a0 = w->b[l][0] - x_ref, g0 = t->gamma[l][0];
+        mptsc_real_t zq[MPTSC_M], hq[MPTSC_M];
+        for (q = 0; q < MPTSC_M; ++q) {
+            zq[q] = w->z[l][q];
+            hq[q] = t->gamma_f[l][q];
+        }
+        if (r != (mptsc_real_t)0) {
+            if (l == 0)
+                for (j = 0; j < MPTSC_NU; ++j) costs[j] = weight * mptsc_term(inputs[j], a0, g0, side, zeta, zq, hq, r, 1);
+            else
+                for (j = 0; j < MPTSC_NU; ++j) costs[j] += weight * mptsc_term(inputs[j], a0, g0, side, zeta, zq, hq, r, 1);
+        } else {
+            if (l == 0)
+                for (j = 0; j < MPTSC_NU; ++j) costs[j] = weight * mptsc_term(inputs[j], a0, g0, side, zeta, zq, hq, r, 0);
+            else
+                for (j = 0; j < MPTSC_NU; ++j) costs[j] += weight * mptsc_term(inputs[j], a0, g0, side, zeta, zq, hq, r, 0);
+        }
+    }
+}
+
+MPTSC_API int mptsc_select(const mptsc_tables_t *t, const mptsc_candidates_t *c, const mptsc_real_t *x,
+                           const mptsc_real_t *x_f, mptsc_work_t *w)
+{
+    const mptsc_real_t inf = (mptsc_real_t)INFINITY, zero = (mptsc_real_t)0;
+    const mptsc_real_t *inputs = c->inputs;
+    int safe = 1, l, i, k, q, j;
+    /* per step, independent of the candidates: the free response b_l = Phi_l x and its
+     * weighted error F (b_l - x_f) */
     for (l = 0; l < MPTSC_NP; ++l) {
         for (i = 0; i < MPTSC_PC; ++i) {
             mptsc_real_t s = 0;
@@ -60,45 +182,41 @@ MPTSC_API int mptsc_select(const mptsc_tables_t *t, const mptsc_candidates_t *c,
             w->z[l][q] = s;
         }
     }
-    for (j = 0; j < MPTSC_NU; ++j) { w->costs[j] = 0; w->violation[j] = 0; }
-    for (l = 0; l < MPTSC_NP; ++l) {
-        const mptsc_real_t weight = t->weights[l], a0 = w->b[l][0] - x_ref, g0 = t->gamma[l][0];
-        for (j = 0; j < MPTSC_NU; ++j) w->square[j] = 0;
-        for (q = 0; q < MPTSC_M; ++q) {
-            const mptsc_real_t zq = w->z[l][q], hq = t->gamma_f[l][q];
-            for (j = 0; j < MPTSC_NU; ++j) {
-                const mptsc_real_t e = zq + inputs[j] * hq;
-                w->square[j] += e * e;
-            }
-        }
-        for (j = 0; j < MPTSC_NU; ++j) {
-            const mptsc_real_t u = inputs[j];
-            const mptsc_real_t wt = (a0 + u * g0) * side < (mptsc_real_t)0 ? zeta : (mptsc_real_t)1;
-            w->costs[j] += weight * (wt * w->square[j] + r * u * u);
-        }
-        if (safe) { /* every prediction finite: only the bounded states */
-            for (n = 0; n < c->n_bounded; ++n) {
-                const int ii = c->bounded[n];
-                const mptsc_real_t bl = w->b[l][ii], g = t->gamma[l][ii], lo = c->x_min[ii], hi = c->x_max[ii];
-                for (j = 0; j < MPTSC_NU; ++j) {
-                    const mptsc_real_t xh = bl + inputs[j] * g, a = xh - hi, d = lo - xh;
-                    mptsc_real_t v = 0;
-                    if (a > v) v = a;
-                    if (d > v) v = d;
-                    w->violation[j] += v;
-                }
-            }
-        } else { /* every state, a non-finite prediction makes the candidate infeasible */
+    mptsc_costs(t, c, w, x, x_f, w->costs);
+    if (!safe) { /* every state, a non-finite prediction makes the candidate infeasible */
+        for (j = 0; j < MPTSC_NU; ++j) w->violation[j] = zero;
+        for (l = 0; l < MPTSC_NP; ++l) {
             for (i = 0; i < MPTSC_PC; ++i) {
                 const mptsc_real_t bl = w->b[l][i], g = t->gamma[l][i], lo = c->x_min[i], hi = c->x_max[i];
                 for (j = 0; j < MPTSC_NU; ++j) {
                     const mptsc_real_t xh = bl + inputs[j] * g;
-                    if (!isfinite(xh)) w->violation[j] = (mptsc_real_t)INFINITY;
+                    if (!isfinite(xh)) w->violation[j] = inf;
                     else if (xh > hi) w->violation[j] += xh - hi;
                     else if (xh < lo) w->violation[j] += lo - xh;
                 }
             }
         }
+    } else if (c->n_bounded > 0) {
+        /* inside the feasible interval: violation 0; finite beyond its outer ends: infeasible
+         * (+inf; the choice among feasible candidates does not look at the sums); anything else
+         * (within rounding of an end), or no candidate inside: the sums, as the reference has them */
+        mptsc_real_t in[2], out[2];
+        int inside = 0, band = 0;
+        if (mptsc_feasible_interval(t, c, w, in, out)) {
+            for (j = 0; j < MPTSC_NU; ++j) {
+                const mptsc_real_t u = inputs[j];
+                const int inner = u > in[0] && u < in[1];
+                const int beyond = (u < out[0] || u > out[1]) && MPTSC_RABS(u) < inf;
+                w->violation[j] = inner ? zero : inf;
+                inside += inner;
+                band += !(inner || beyond);
+            }
+        } else {
+            band = 1;
+        }
+        if (band || !inside) mptsc_summed_violation(t, c, w, w->violation);
+    } else {
+        for (j = 0; j < MPTSC_NU; ++j) w->violation[j] = zero;
     }
     return mptsc_choose_index(w->costs, w->violation);
 }

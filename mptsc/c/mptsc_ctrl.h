@@ -46,12 +46,22 @@
 #define MPTSC_API
 #endif
 
+/* MPTSC_SAFE_MAGNITUDE: |prediction| below which the step skips its finiteness checks;
+ * MPTSC_MARGIN, MPTSC_TINY, MPTSC_MARGIN_LIMIT: the feasible input interval's relative and
+ * absolute margins (about 450 and 1700 ulp of the magnitudes involved) and the largest margin
+ * it is claimed with */
 #ifdef MPTSC_STEP_DOUBLE
 typedef double mptsc_real_t;
-#define MPTSC_SAFE_MAGNITUDE 1e300 /* |prediction| below which the step skips its finiteness checks */
+#define MPTSC_SAFE_MAGNITUDE 1e300
+#define MPTSC_MARGIN 1e-13
+#define MPTSC_TINY 1e-300
+#define MPTSC_MARGIN_LIMIT 1e290
 #else
 typedef float mptsc_real_t;
 #define MPTSC_SAFE_MAGNITUDE 1e30f
+#define MPTSC_MARGIN 1e-4f
+#define MPTSC_TINY 1e-36f
+#define MPTSC_MARGIN_LIMIT 1e25f
 #endif
 #ifdef MPTSC_LOOP_FLOAT
 typedef float mptsc_lreal_t;
@@ -118,7 +128,6 @@ typedef struct mptsc_candidates {
 typedef struct mptsc_work {
     mptsc_real_t b[MPTSC_NP][MPTSC_PC];
     mptsc_real_t z[MPTSC_NP][MPTSC_M];
-    mptsc_real_t square[MPTSC_NU];
     mptsc_real_t costs[MPTSC_NU];
     mptsc_real_t violation[MPTSC_NU];
 } mptsc_work_t;
