@@ -157,6 +157,25 @@ def _pyxcp_config(target: XcpTarget, timeout_s: float) -> SimpleNamespace:
     return SimpleNamespace(general=General(config=c), transport=Transport(config=c))
 
 
+def _download(m: Any, address: int, ext: int, data: bytes) -> None:
+    """SET_MTA, then *data* (at most 255 bytes) as one DOWNLOAD, in master block mode (DOWNLOAD +
+    DOWNLOAD_NEXT) where it exceeds one packet: the slave writes the block at once. (Not pyxcp's
+    ``push``: in 0.29.20 a block of one full packet plus a rest sends the rest as a second
+    DOWNLOAD instead of a DOWNLOAD_NEXT.)"""
+    room = int(m.slaveProperties.maxCto) - 2
+    m.setMta(address, ext)
+    if len(data) <= room:
+        m.download(data)
+        return
+    m.download(data[:room], block_mode_length=len(data))
+    sent = room
+    while sent < len(data):
+        chunk = data[sent:sent + room]
+        remaining = len(data) - sent
+        m.downloadNext(chunk, remaining_block_length=remaining, last=remaining == len(chunk))
+        sent += len(chunk)
+
+
 def _route_pyxcp_logs() -> None:
     """pyxcp's loggers into ours: its own handlers off, records propagated to the root's."""
     for name in ("pyxcp", "pyxcp.master", "pyxcp.transport"):
@@ -227,7 +246,7 @@ class XcpBench:
         if len(data) != item.size and name != "cmd_crc":
             raise ValueError(f"{name}: {len(data)} bytes for a {item.a2l_type}")
         m = self._master
-        self._call(f"DOWNLOAD {name}", lambda: (m.setMta(item.address, item.ext), m.download(data)))
+        self._call(f"DOWNLOAD {name}", lambda: _download(m, item.address, item.ext, data))
 
     def _read(self, name: str) -> bytes:
         item = self.a2l.characteristics[name]
@@ -282,6 +301,7 @@ class XcpBench:
         except BenchTimeout:
             self.close()
             raise
+        self._call("GET_COMM_MODE_INFO", master.getCommModeInfo)  # the slave's master block mode
         self.held = True
         self.check_epk()
         self.keepalive.hold()
@@ -305,7 +325,10 @@ class XcpBench:
     def status(self) -> dict[str, int]:
         """The status segment by field name."""
         m = self._master
-        raw = bytes(self._call("SHORT_UPLOAD status", lambda: m.shortUpload(STATUS_BYTES, 0, SEG_STATUS)))
+        if m.slaveProperties.maxCto - 1 >= STATUS_BYTES:
+            raw = bytes(self._call("SHORT_UPLOAD status", lambda: m.shortUpload(STATUS_BYTES, 0, SEG_STATUS)))
+        else:  # CAN: one UPLOAD in slave block mode, so the status is one snapshot
+            raw = bytes(self._call("UPLOAD status", lambda: (m.setMta(0, SEG_STATUS), m.upload(STATUS_BYTES))[1]))
         if len(raw) < STATUS_BYTES:
             raise BenchTimeout(f"bench {self.name}: status of {len(raw)} bytes")
         return {f.name: struct.unpack_from(f.fmt, raw, f.offset)[0] for f in STATUS_FIELDS}

@@ -10,78 +10,20 @@ import ctypes as C
 import struct
 import zlib
 
-import can
 import numpy as np
 import pytest
 
 from hil.protocol.codec import BenchState, ErrorCode, Offset, Outcome
 from hil.protocol.params import BenchParams
-from hil.protocol.xcp_ids import xcp_can_ids
-from hil.protocol.xcp_map import CAL_DIGEST_BYTES, SEG_CAL, SEG_STATUS, start_command
+from hil.protocol.xcp_map import CAL_DIGEST_BYTES, SEG_CAL, start_command
 from tests.hil import protocol_vectors as pv
-from tests.hil.firmware_lib import CBench, load
-
-MASTER, SLAVE = xcp_can_ids(pv.BASE)
-LEASE_US = 300_000
-TL_CAN = 1
-ERR_CODES = {0x00, 0x10, 0x20, 0x21, 0x22, 0x23, 0x24, 0x25, 0x29, 0x31, 0x32}
+from tests.hil.firmware_lib import CBench
+from tests.hil.xcp_lib import ERR_CODES, LEASE_US, MASTER, SLAVE, TL_CAN, XcpOnCan, load_xcp
 
 
 @pytest.fixture(scope="module")
 def lib():
-    lib = load("pytest-double", "double")
-    lib.xcp_sizeof.restype = C.c_size_t
-    lib.xcp_init.argtypes = [C.c_void_p, C.c_void_p, C.c_int, C.c_uint64]
-    lib.xcp_attach_can.argtypes = [C.c_void_p, C.c_uint32, C.c_uint32]
-    for name in ("xcp_poll", "xcp_sample", "xcp_running"):
-        getattr(lib, name).argtypes = [C.c_void_p]
-    return lib
-
-
-class XcpOnCan:
-    """A C bench with its XCP slave on CAN: cto() sends one command packet, returns the replies."""
-
-    def __init__(self, lib) -> None:
-        self.c = CBench(lib)
-        self.lib = lib
-        self.x = C.create_string_buffer(lib.xcp_sizeof())
-        lib.xcp_init(self.x, self.c._bench, TL_CAN, LEASE_US)
-        assert lib.xcp_attach_can(self.x, MASTER, SLAVE) == 0
-
-    def cto(self, *data: int, dt_us: int = 1000) -> list[bytes]:
-        self.c.now_us += dt_us
-        sent = self.c.handle(can.Message(arbitration_id=MASTER, data=bytes(data), is_extended_id=False))
-        assert all(m.arbitration_id == SLAVE and m.dlc == 8 for m in sent)
-        return [bytes(m.data) for m in sent]
-
-    def ok(self, *data: int) -> bytes:
-        (r,) = self.cto(*data)
-        assert r[0] == 0xFF, r.hex()
-        return r
-
-    def set_mta(self, addr: int, ext: int) -> None:
-        self.ok(0xF6, 0, 0, ext, *struct.pack("<I", addr))
-
-    def download(self, data: bytes) -> list[bytes]:
-        """DOWNLOAD (+ DOWNLOAD_NEXT: master block mode) of *data* at the MTA."""
-        out = self.cto(0xF0, len(data), *data[:6])
-        rest = data[6:]
-        while rest:
-            assert out == []  # no reply before the block's last packet
-            out = self.cto(0xEF, len(rest), *rest[:6])
-            rest = rest[6:]
-        return out
-
-    def status(self) -> bytes:
-        r = [self.ok(0xF4, n, 0, SEG_STATUS, *struct.pack("<I", off))[1:1 + n] for off, n in ((0, 7), (7, 7), (14, 6))]
-        return b"".join(r)
-
-    def run(self) -> None:
-        for _ in range(100_000):
-            if not self.lib.xcp_running(self.x):
-                return
-            self.lib.xcp_sample(self.x)
-            self.c.now_us += 100
+    return load_xcp()
 
 
 def test_ids_inside_the_window_are_refused(lib) -> None:

@@ -77,9 +77,9 @@ def _xcp(bench, chash: int, **kw) -> XcpBench:
     return XcpBench("xcp-c", a2l, XcpTarget("udp", port=port), config_hash=chash, lease_s=LEASE_MS / 1000, **kw)
 
 
-def _protocol_record(config: Path, params: BenchParams) -> bytes:
+def _protocol_record(config: Path, params: BenchParams, build: str = BUILD) -> bytes:
     """The same experiment through PROTOCOL.md on the same build, in process (ctypes, no bus)."""
-    c = CBench(load(BUILD, "double", config))
+    c = CBench(load(build, "double", config))
     p = params.as_float32()
     assert c.handle(pv.take(pv.S1, 1, 5000))
     for msg in pv.good_params(pv.S1, p.values()):
@@ -184,3 +184,29 @@ def test_connect_is_exclusive_and_the_lease_frees_the_bench(bench, chash) -> Non
         second.close()
     finally:
         first.close()
+
+
+def test_experiment_over_xcp_on_can_records_what_protocol_md_records(tmp_path) -> None:
+    """pyxcp's CAN transport on a python-can virtual bus (opened by open_bus) against the C
+    slave answering in this process (ctypes bridge, the generated ids): the same record as the
+    PROTOCOL.md path of the same build."""
+    import can
+
+    from tests.hil.xcp_lib import MASTER, SLAVE, CanBridge, XcpOnCan, load_xcp
+
+    ecfg, tcfg = load_emulator_config(DEFAULT_CONFIG)
+    a2l = write_a2l(DEFAULT_CONFIG, tmp_path)
+    lib = load_xcp()
+    bus_cfg = {"interface": "virtual", "channel": "pytest-xcp-can"}
+    bench_bus = can.Bus(**bus_cfg)
+    x = XcpBench("xcp-can", a2l, XcpTarget("can", bus_config=bus_cfg, master_id=MASTER, slave_id=SLAVE),
+                 config_hash=ident_config_hash(tcfg, ecfg.settings), lease_s=1.0)
+    try:
+        with CanBridge(XcpOnCan(lib, lease_us=1_000_000), bench_bus):
+            m = x.run_experiment(PARAMS, 2000, result_timeout_s=20.0)
+            x.close()
+    finally:
+        x.close()
+        bench_bus.shutdown()
+    assert m.outcome is Outcome.COMPLETE
+    assert m.record == _protocol_record(DEFAULT_CONFIG, PARAMS, build="pytest-double")
