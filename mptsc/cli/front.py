@@ -43,16 +43,15 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     plot.add_argument("--ids", metavar="ID,ID", help="members whose step responses to draw")
     plot.set_defaults(func=_plot)
 
-    compare = sub.add_parser("compare", help="two fronts: hypervolumes and dominated shares")
-    compare.add_argument("run_a", metavar="RUN_A", help="first run directory")
-    compare.add_argument("run_b", metavar="RUN_B", help="second run directory")
+    compare = sub.add_parser("compare", help="two or more fronts: hypervolumes, dominated shares, knees")
+    compare.add_argument("runs", nargs="+", metavar="RUN", help="two or more run directories (RUN_A first)")
     compare.add_argument("--out", metavar="FILE", help="figure (default RUN_A/compare.png)")
     compare.add_argument("--json", action="store_true", help="one JSON document for scripts")
     compare.set_defaults(func=_compare)
 
-    unseen = sub.add_parser("unseen", help="two runs' knees on generated steps no config contains")
-    unseen.add_argument("run_a", metavar="RUN_A", help="first run directory (its knee is simulated)")
-    unseen.add_argument("run_b", metavar="RUN_B", help="second run directory, e.g. the PID baseline")
+    unseen = sub.add_parser("unseen", help="two or more runs' knees on generated steps no config contains")
+    unseen.add_argument("runs", nargs="+", metavar="RUN",
+                        help="two or more run directories: RUN_A, judged against each other, e.g. the PID baseline")
     unseen.add_argument("--steps", type=int, default=20, help="number of steps (alternating up/down)")
     unseen.add_argument("--seed", type=int, default=2026, help="seed of the step generator")
     unseen.add_argument("--json", action="store_true", help="one JSON document for scripts")
@@ -158,29 +157,58 @@ def _plot(args: argparse.Namespace) -> int:
     return 0
 
 
-def _compare(args: argparse.Namespace) -> int:
-    from tuning.front import compare_runs, plot_comparison
+def _two_or_more(runs: list[str]) -> list[str]:
+    if len(runs) < 2:
+        raise ValueError(f"give two or more run directories, got {len(runs)}")
+    return runs
 
-    a, b = _reader(args.run_a), _reader(args.run_b)
-    result = compare_runs(a, b)
-    out = Path(args.out) if args.out else a.path / "compare.png"
+
+def _compare(args: argparse.Namespace) -> int:
+    from tuning.front import compare_runs, front_view, plot_comparison
+
+    readers = [_reader(r) for r in _two_or_more(args.runs)]
+    result = compare_runs(*readers)
+    out = Path(args.out) if args.out else readers[0].path / "compare.png"
     plot_comparison(result, out)
-    summary = {
-        "runs": list(result.names), "reference_point": result.reference_point.tolist(),
-        "hypervolume": dict(zip(result.names, result.hypervolumes, strict=True)),
-        "front_size": dict(zip(result.names, (len(f) for f in result.fronts), strict=True)),
-        f"share_of_{result.names[0]}_dominated_by_{result.names[1]}": result.dominated_share[0],
-        f"share_of_{result.names[1]}_dominated_by_{result.names[0]}": result.dominated_share[1],
-        "figure": str(out),
+    names = result.names
+    knees = {}
+    for name, reader in zip(names, readers, strict=True):
+        view = front_view(reader)
+        knee = next((row for row in view.rows if row.get("knee")), None)
+        knees[name] = None if knee is None else {k: v for k, v in knee.items() if k == "id" or k.startswith(
+            ("f_", "worst_", "rise", "settling", "overshoot")) or k == "robust_feasible"}
+    summary: dict[str, object] = {
+        "runs": list(names), "reference_point": result.reference_point.tolist(),
+        "hypervolume": dict(zip(names, result.hypervolumes, strict=True)),
+        "front_size": dict(zip(names, (len(f) for f in result.fronts), strict=True)),
     }
+    for i, a in enumerate(names):  # every ordered pair
+        for j, b in enumerate(names):
+            if i != j:
+                summary[f"share_of_{a}_dominated_by_{b}"] = float(result.dominance[i, j])
+    summary["knee"] = knees
+    summary["figure"] = str(out)
     if args.json:
         print(json.dumps(summary))
-    else:
-        print(f"{'run':<24} {'front':>6} {'hypervolume':>14} {'dominated by other':>20}")
-        for k, name in enumerate(result.names):
-            print(f"{name:<24} {len(result.fronts[k]):>6} {result.hypervolumes[k]:>14.6g}"
-                  f" {100 * result.dominated_share[k]:>19.1f}%")
-        print(f"common reference point {result.reference_point.tolist()}; figure {out}")
+        return 0
+    print(f"{'run':<24} {'front':>6} {'hypervolume':>14} " + " ".join(f"{'by ' + b[:12]:>16}" for b in names))
+    for i, a in enumerate(names):
+        shares = " ".join(f"{'-' if i == j else f'{100 * result.dominance[i, j]:.1f}%':>16}" for j in range(len(names)))
+        print(f"{a:<24} {len(result.fronts[i]):>6} {result.hypervolumes[i]:>14.6g} {shares}")
+    print(f"common reference point {result.reference_point.tolist()}; row dominated by column; figure {out}")
+    print(f"{'knee':<24} {'id':>10} {'rise ms':>9} {'settling ms':>12} {'overshoot %':>12} {'worst rise':>11}"
+          f" {'worst settl.':>13} {'worst OS %':>11}")
+    for name, knee in knees.items():
+        if knee is None:
+            print(f"{name:<24} {'-':>10}")
+            continue
+        worst = [knee.get(f"worst_{k}") for k in ("rise_time_s", "settling_time_s", "overshoot_pct")]
+        cells = [f"{1e3 * worst[0]:>11.2f}" if worst[0] is not None else f"{'-':>11}",
+                 f"{1e3 * worst[1]:>13.2f}" if worst[1] is not None else f"{'-':>13}",
+                 f"{worst[2]:>11.2f}" if worst[2] is not None else f"{'-':>11}"]
+        print(f"{name:<24} {knee['id']:>10} {1e3 * knee['rise_time_s']:>9.2f} {1e3 * knee['settling_time_s']:>12.2f}"
+              f" {knee['overshoot_pct']:>12.2f} " + " ".join(cells))
+    print("worst: over the validation scenarios and perturbed plants (robustness.csv; '-': none yet)")
     return 0
 
 
@@ -188,7 +216,8 @@ def _unseen(args: argparse.Namespace) -> int:
     from tuning.front import knee_on_steps, unseen_steps, unseen_table
 
     steps = unseen_steps(args.steps, args.seed)
-    result = unseen_table(knee_on_steps(_reader(args.run_a), steps), knee_on_steps(_reader(args.run_b), steps))
+    first, *others = [knee_on_steps(_reader(r), steps) for r in _two_or_more(args.runs)]
+    result = unseen_table(first, *others)
     if args.json:
         print(json.dumps(result))
         return 0
@@ -197,7 +226,9 @@ def _unseen(args: argparse.Namespace) -> int:
     for row in result["runs"]:
         print(f"{row['run']:<24} {row['knee']:>10} {row['mean_rise_ms']:>9.2f} {row['mean_settling_ms']:>12.2f}"
               f" {row['mean_overshoot_pct']:>12.2f} {row['worst_settling_ms']:>13.1f}")
-    print(f"A's mean settling <= B's: {result['settling_ok']}; A's mean overshoot <= B's + 1: {result['overshoot_ok']}")
+    for verdict in result["verdicts"]:
+        print(f"against {verdict['run']}: A's mean settling <= its: {verdict['settling_ok']}; "
+              f"A's mean overshoot <= its + 1: {verdict['overshoot_ok']}")
     return 0
 
 

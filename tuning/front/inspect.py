@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -86,39 +87,64 @@ def params_toml(archive: Archive, index: int, run_dir: Path, config_sha256: str 
 
 @dataclass(frozen=True)
 class Comparison:
-    """Two fronts on a common reference point (the worse of both runs' points, per objective)."""
+    """Two or more fronts on a common reference point (the worse of the runs' points, per
+    objective): names and fronts (K,), their hypervolumes (K,), and ``dominance`` (K, K), entry
+    [i, j] the share of front i dominated by front j (0 on the diagonal)."""
 
-    names: tuple[str, str]
-    fronts: tuple[np.ndarray, np.ndarray]
+    names: tuple[str, ...]
+    fronts: tuple[np.ndarray, ...]
     reference_point: np.ndarray
-    hypervolumes: tuple[float, float]
-    dominated_share: tuple[float, float]  # share of A dominated by B, of B dominated by A
+    hypervolumes: tuple[float, ...]
+    dominance: np.ndarray
+
+    @property
+    def dominated_share(self) -> tuple[float, float]:
+        """Of the first two fronts: (share of A dominated by B, share of B dominated by A)."""
+        return float(self.dominance[0, 1]), float(self.dominance[1, 0])
+
+
+def compare_many(names: Sequence[str], fronts: Sequence[np.ndarray], reference: np.ndarray | None = None) -> Comparison:
+    """Hypervolumes of K >= 2 fronts (each (n_k, 3)) on a common reference point (default: 1.1 x
+    the component-wise maximum of all of them) and the dominated share of every ordered pair."""
+    if len(names) != len(fronts) or len(fronts) < 2:
+        raise ValueError(f"compare: needs two or more fronts with one name each, got {len(fronts)}")
+    both = np.vstack(list(fronts))
+    if reference is None:
+        reference = both.max(axis=0) * 1.1 + 1e-12
+    k = len(fronts)
+    share = np.zeros((k, k))
+    for i in range(k):
+        for j in range(k):
+            if i != j and len(fronts[i]) and len(fronts[j]):
+                share[i, j] = dominated_share(fronts[i], fronts[j])
+    return Comparison(tuple(names), tuple(fronts), np.asarray(reference, float),
+                      tuple(hypervolume(F, reference) for F in fronts), share)
 
 
 def compare_fronts(name_a: str, F_a: np.ndarray, name_b: str, F_b: np.ndarray,
                    reference: np.ndarray | None = None) -> Comparison:
-    """Hypervolumes on a common reference point and the mutually dominated shares."""
-    both = np.vstack([F_a, F_b])
-    if reference is None:
-        reference = both.max(axis=0) * 1.1 + 1e-12
-    share_a = dominated_share(F_a, F_b) if len(F_a) and len(F_b) else 0.0
-    share_b = dominated_share(F_b, F_a) if len(F_a) and len(F_b) else 0.0
-    return Comparison((name_a, name_b), (F_a, F_b), np.asarray(reference, float),
-                      (hypervolume(F_a, reference), hypervolume(F_b, reference)), (share_a, share_b))
+    """Hypervolumes on a common reference point and the mutually dominated shares of two fronts."""
+    return compare_many((name_a, name_b), (F_a, F_b), reference)
 
 
-def compare_runs(reader_a: RunReader, reader_b: RunReader) -> Comparison:
-    """:func:`compare_fronts` of two runs' current fronts; the reference point is the
-    component-wise maximum of both runs' stored reference points (or of both fronts)."""
-    fronts = []
-    refs = []
-    for reader in (reader_a, reader_b):
+def distinct_names(names: Sequence[str]) -> list[str]:
+    """Run names made distinct for a table: a name that occurs more than once gets its position's
+    letter (``valve_sim (A)``, ``valve_sim (C)``)."""
+    return [f"{n} ({chr(ord('A') + i)})" if list(names).count(n) > 1 else n for i, n in enumerate(names)]
+
+
+def compare_runs(*readers: RunReader) -> Comparison:
+    """:func:`compare_many` of two or more runs' current fronts; the reference point is the
+    component-wise maximum of the runs' stored reference points (or 1.1 x of the fronts' if a
+    run has none)."""
+    if len(readers) < 2:
+        raise ValueError(f"compare: needs two or more runs, got {len(readers)}")
+    fronts, refs = [], []
+    for reader in readers:
         archive = reader.archive()
         fronts.append(archive.F[archive.front_indices()])
-        refs.append(reader.reference_point())
-    ref_a, ref_b = refs
-    reference = np.maximum(ref_a, ref_b) if ref_a is not None and ref_b is not None else None
-    name_a, name_b = reader_a.name, reader_b.name
-    if name_a == name_b:  # same run name (or the same run twice): keep the two apart
-        name_a, name_b = f"{name_a} (A)", f"{name_b} (B)"
-    return compare_fronts(name_a, fronts[0], name_b, fronts[1], reference)
+        ref = reader.reference_point()
+        if ref is not None:
+            refs.append(ref)
+    reference = np.max(np.vstack(refs), axis=0) if len(refs) == len(readers) else None
+    return compare_many(distinct_names([r.name for r in readers]), fronts, reference)

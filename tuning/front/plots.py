@@ -115,11 +115,13 @@ def plot_hypervolume(reader: RunReader, path: str | Path | None = None, *, fig: 
 
 def plot_comparison(comparison: Comparison, path: str | Path | None = None, *,
                     fig: Figure | None = None) -> Figure:
-    """Both fronts in one figure (pairwise objectives, one scatter collection per run and axes)."""
+    """All fronts in one figure (pairwise objectives, one scatter collection per run and axes,
+    in the comparison's order)."""
     fig = new_figure(fig, (14, 4.2))
     axes = fig.subplots(1, 3)
+    markers = [("o", "s", "^", "D", "v", "P")[k % 6] for k in range(len(comparison.fronts))]
     for ax, (a, b) in zip(axes, PAIRS, strict=True):
-        for F, name, marker in zip(comparison.fronts, comparison.names, ("o", "s"), strict=True):
+        for F, name, marker in zip(comparison.fronts, comparison.names, markers, strict=True):
             ax.scatter(F[:, a], F[:, b], s=30, marker=marker, alpha=0.8, label=name)
         ax.set_xlabel(LABELS[OBJECTIVE_NAMES[a]])
         ax.set_ylabel(LABELS[OBJECTIVE_NAMES[b]])

@@ -89,10 +89,15 @@ def knee_on_steps(reader: RunReader, steps: list[Scenario]) -> StepResult:
     return StepResult(reader.name, str(archive.ids[index]), r[:, 0], r[:, 1], r[:, 2], np.asarray(oks, bool))
 
 
-def unseen_table(a: StepResult, b: StepResult) -> dict[str, Any]:
-    """Both summaries and the issue-12 verdict for A against B: A's mean settling <= B's and
-    A's mean overshoot <= B's + 1 point."""
-    sa, sb = a.summary(), b.summary()
-    return {"runs": [sa, sb],
-            "settling_ok": bool(sa["mean_settling_ms"] <= sb["mean_settling_ms"]),
-            "overshoot_ok": bool(sa["mean_overshoot_pct"] <= sb["mean_overshoot_pct"] + 1.0)}
+def unseen_table(a: StepResult, *others: StepResult) -> dict[str, Any]:
+    """Every run's summary (A first) and the issue-12 verdict of A against each other run: A's
+    mean settling <= the other's and A's mean overshoot <= the other's + 1 point
+    (``verdicts``, one per other run; ``settling_ok`` / ``overshoot_ok``: against the first)."""
+    if not others:
+        raise ValueError("unseen: needs two or more runs")
+    sa = a.summary()
+    rest = [o.summary() for o in others]
+    verdicts = [{"run": sb["run"], "settling_ok": bool(sa["mean_settling_ms"] <= sb["mean_settling_ms"]),
+                 "overshoot_ok": bool(sa["mean_overshoot_pct"] <= sb["mean_overshoot_pct"] + 1.0)} for sb in rest]
+    return {"runs": [sa, *rest], "settling_ok": verdicts[0]["settling_ok"],
+            "overshoot_ok": verdicts[0]["overshoot_ok"], "verdicts": verdicts}
