@@ -192,14 +192,15 @@ class XcpBench:
         name: bench name (in errors and logs).
         a2l: the A2L (path or :class:`A2lInfo`).
         target: where the slave is (:func:`target_from_a2l`).
-        config_hash: this campaign's IDENT config hash (the EPK must be ``xcp_epk`` of it).
+        config_hash: this campaign's IDENT config hash (the EPK must be ``xcp_epk`` of it);
+            None: the EPK is checked against the A2L only (``bench conformance``).
         lease_s: the bench's lease [s] (the keep-alive period is a tenth of it, the campaign
             thread counts as stuck after half of it).
         timeout_s: reply timeout of one command [s].
         poll_s: status polling period while the experiment runs [s].
     """
 
-    def __init__(self, name: str, a2l: str | Path | A2lInfo, target: XcpTarget, *, config_hash: int,
+    def __init__(self, name: str, a2l: str | Path | A2lInfo, target: XcpTarget, *, config_hash: int | None,
                  lease_s: float = 1.0, timeout_s: float = 0.5, poll_s: float = 0.02) -> None:
         self.name = name
         self.a2l = a2l if isinstance(a2l, A2lInfo) else read_a2l(a2l)
@@ -221,8 +222,14 @@ class XcpBench:
         self.epk_checked = False
 
     # ------------------------------------------------------------------ plumbing
-    def _call(self, what: str, fn: Callable[[], T]) -> T:
-        """*fn* (pyxcp calls) under the one lock, its errors as :mod:`hil.errors`."""
+    @property
+    def master(self) -> Any:
+        """The connected pyxcp master (None before :meth:`connect`); call it through :meth:`command`."""
+        return self._master
+
+    def command(self, what: str, fn: Callable[[], T]) -> T:
+        """*fn* (pyxcp calls on :attr:`master`) under the one lock, its errors as :mod:`hil.errors`
+        (a refusal as :class:`XcpError` with the XCP error code, no answer as BenchTimeout)."""
         from pyxcp.types import XcpResponseError, XcpTimeoutError
 
         if self._master is None:
@@ -241,17 +248,19 @@ class XcpBench:
         finally:
             self.keepalive.progress()
 
-    def _write(self, name: str, data: bytes) -> None:
+    def download(self, name: str, data: bytes) -> None:
+        """Write *data* (the characteristic's bytes, little-endian) to the A2L's *name*."""
         item = self.a2l.characteristics[name]
         if len(data) != item.size and name != "cmd_crc":
             raise ValueError(f"{name}: {len(data)} bytes for a {item.a2l_type}")
         m = self._master
-        self._call(f"DOWNLOAD {name}", lambda: _download(m, item.address, item.ext, data))
+        self.command(f"DOWNLOAD {name}", lambda: _download(m, item.address, item.ext, data))
 
-    def _read(self, name: str) -> bytes:
+    def short_upload(self, name: str) -> bytes:
+        """The bytes of the A2L's characteristic *name* as the slave holds them."""
         item = self.a2l.characteristics[name]
         m = self._master
-        return bytes(self._call(f"SHORT_UPLOAD {name}", lambda: m.shortUpload(item.size, item.address, item.ext)))
+        return bytes(self.command(f"SHORT_UPLOAD {name}", lambda: m.shortUpload(item.size, item.address, item.ext)))
 
     def _shutdown_bus(self) -> None:
         if self._bus is not None:
@@ -260,7 +269,7 @@ class XcpBench:
 
     def _host_alive(self) -> None:
         self._alive = (self._alive + 1) & 0xFFFFFFFF
-        self._write("host_alive", struct.pack("<I", self._alive))
+        self.download("host_alive", struct.pack("<I", self._alive))
 
     # ------------------------------------------------------------------ session
     def connect(self) -> None:
@@ -294,14 +303,14 @@ class XcpBench:
             raise BenchTimeout(f"bench {self.name}: cannot open XCP transport: {exc}") from None
         self._master = master
         try:
-            self._call("CONNECT", master.connect)
+            self.command("CONNECT", master.connect)
         except XcpError as exc:
             self.close()
             raise BenchBusy(f"bench {self.name}: CONNECT refused ({exc.code}): held by another host") from None
         except BenchTimeout:
             self.close()
             raise
-        self._call("GET_COMM_MODE_INFO", master.getCommModeInfo)  # the slave's master block mode
+        self.command("GET_COMM_MODE_INFO", master.getCommModeInfo)  # the slave's master block mode
         self.held = True
         self.check_epk()
         self.keepalive.hold()
@@ -309,12 +318,12 @@ class XcpBench:
     def check_epk(self) -> str:
         """The bench's EPK, checked against the A2L and the campaign's config hash."""
         m = self._master
-        gid = self._call("GET_ID", lambda: m.getId(ID_TYPE_EPK))
-        epk = bytes(self._call("UPLOAD EPK", lambda: m.upload(gid.length))).decode("ascii", "replace")
-        want = xcp_epk(self.config_hash)
+        gid = self.command("GET_ID", lambda: m.getId(ID_TYPE_EPK))
+        epk = bytes(self.command("UPLOAD EPK", lambda: m.upload(gid.length))).decode("ascii", "replace")
         if epk != self.a2l.epk:
             self.close()
             raise HashMismatch(f"bench {self.name}: EPK {epk!r} differs from {self.a2l.epk!r} of {self.a2l.path}")
+        want = epk if self.config_hash is None else xcp_epk(self.config_hash)
         if epk != want:
             self.close()
             raise HashMismatch(f"bench {self.name}: EPK {epk!r} is not this campaign's {want!r} "
@@ -326,9 +335,9 @@ class XcpBench:
         """The status segment by field name."""
         m = self._master
         if m.slaveProperties.maxCto - 1 >= STATUS_BYTES:
-            raw = bytes(self._call("SHORT_UPLOAD status", lambda: m.shortUpload(STATUS_BYTES, 0, SEG_STATUS)))
+            raw = bytes(self.command("SHORT_UPLOAD status", lambda: m.shortUpload(STATUS_BYTES, 0, SEG_STATUS)))
         else:  # CAN: one UPLOAD in slave block mode, so the status is one snapshot
-            raw = bytes(self._call("UPLOAD status", lambda: (m.setMta(0, SEG_STATUS), m.upload(STATUS_BYTES))[1]))
+            raw = bytes(self.command("UPLOAD status", lambda: (m.setMta(0, SEG_STATUS), m.upload(STATUS_BYTES))[1]))
         if len(raw) < STATUS_BYTES:
             raise BenchTimeout(f"bench {self.name}: status of {len(raw)} bytes")
         return {f.name: struct.unpack_from(f.fmt, raw, f.offset)[0] for f in STATUS_FIELDS}
@@ -345,7 +354,7 @@ class XcpBench:
     def abort(self) -> None:
         """cmd = ABORT (a running experiment stops, HOST_ABORT)."""
         if self.held:
-            self._write("cmd_crc", command(2))
+            self.download("cmd_crc", command(2))
 
     def release(self) -> None:
         """DISCONNECT (a running experiment is aborted by the bench), keep-alive stopped."""
@@ -353,7 +362,7 @@ class XcpBench:
         if self._master is not None and self.held:
             m = self._master
             try:
-                self._call("DISCONNECT", m.disconnect)
+                self.command("DISCONNECT", m.disconnect)
             finally:
                 self.held = False
         self.held = False
@@ -388,18 +397,18 @@ class XcpBench:
                 raise BenchRefused(f"bench {self.name}: {name} = {v!r} outside the A2L's "
                                    f"[{item.lower:g}, {item.upper:g}]", ErrorCode.BAD_VALUE)
             try:
-                self._write(name, data)
+                self.download(name, data)
             except XcpError as exc:
                 raise BenchRefused(f"{exc} (value {v!r})", ErrorCode.BAD_VALUE) from None
-            back = self._read(name)
+            back = self.short_upload(name)
             if back != data:
                 raise InconsistentResult(f"bench {self.name}: {name} reads back {back.hex()} after writing "
                                          f"{data.hex()}")
             written += data
         self._generation = (self._generation + 1) & 0xFFFFFFFF
         gen = struct.pack("<I", self._generation)
-        self._write("generation", gen)
-        if self._read("generation") != gen:
+        self.download("generation", gen)
+        if self.short_upload("generation") != gen:
             raise InconsistentResult(f"bench {self.name}: generation does not read back")
         written += gen
         if len(written) != CAL_DIGEST_BYTES:
@@ -414,7 +423,7 @@ class XcpBench:
                 this host wrote), BAD_VALUE / BAD_STATE (its other refusals).
         """
         try:
-            self._write("cmd_crc", start_command(digest_input))
+            self.download("cmd_crc", start_command(digest_input))
         except XcpError as exc:
             code = {XCP_ERR_VERIFY: ErrorCode.DIGEST_MISMATCH, XCP_ERR_OUT_OF_RANGE: ErrorCode.BAD_VALUE
                     }.get(exc.code, ErrorCode.BAD_STATE)
@@ -422,7 +431,9 @@ class XcpBench:
                    if code is ErrorCode.DIGEST_MISMATCH else exc.code)
             raise BenchRefused(f"bench {self.name}: START refused: {why}", code) from None
 
-    def _wait(self, timeout_s: float) -> dict[str, int]:
+    def wait_done(self, timeout_s: float) -> dict[str, int]:
+        """Poll the status every ``poll_s`` until the bench leaves RUNNING (BenchTimeout after
+        *timeout_s* [s]); the last status."""
         t_end = time.monotonic() + timeout_s
         while True:
             st = self.status()
@@ -444,13 +455,13 @@ class XcpBench:
                 m.setMta(addr, SEG_RECORD)  # again per chunk: nothing between chunks can move the MTA
                 return bytes(m.upload(k))
 
-            out += self._call("UPLOAD record", chunk)[:k]
+            out += self.command("UPLOAD record", chunk)[:k]
         return bytes(out)
 
     def checksum(self, n_bytes: int) -> int:
         """BUILD_CHECKSUM (XCP_CRC_32) over the first *n_bytes* of the record."""
         m = self._master
-        res = self._call("BUILD_CHECKSUM record", lambda: (m.setMta(0, SEG_RECORD), m.buildChecksum(n_bytes))[1])
+        res = self.command("BUILD_CHECKSUM record", lambda: (m.setMta(0, SEG_RECORD), m.buildChecksum(n_bytes))[1])
         if str(res.checksumType) != "XCP_CRC_32":
             raise InconsistentResult(f"bench {self.name}: checksum type {res.checksumType}, expected XCP_CRC_32")
         return int(res.checksum)
@@ -462,7 +473,7 @@ class XcpBench:
         digest_input = self.write_params(params)
         self.start(digest_input)
         t_params = time.perf_counter()
-        st = self._wait(result_timeout_s)
+        st = self.wait_done(result_timeout_s)
         t_run = time.perf_counter()
         if st["run_generation"] != self._generation:
             raise InconsistentResult(f"bench {self.name}: the run is of generation {st['run_generation']}, "
@@ -488,7 +499,7 @@ class XcpBench:
         if crc != st["record_crc"] and n_bytes:
             raise InconsistentResult(f"bench {self.name}: record_crc 0x{st['record_crc']:08X} differs from the "
                                      f"upload's 0x{crc:08X}")
-        self._write("cmd_crc", command(CMD_DONE))
+        self.download("cmd_crc", command(CMD_DONE))
         t_up = time.perf_counter()
         return Measurement(outcome, limit, decode_record(record, n), record, n,
                            {"params_s": t_params - t0, "run_s": t_run - t_params, "upload_s": t_up - t_run,

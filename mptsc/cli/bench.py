@@ -5,7 +5,8 @@
 * ``status`` - lists the benches heard on a bus: state, last error, boot counter, session
   owner, heartbeat period, configuration and DBC hashes.
 * ``conformance`` - runs the rules of PROTOCOL.md against whatever bench answers on a bus
-  (one line per rule, non-zero exit on a failure; leaves the bench released and IDLE).
+  (one line per rule, non-zero exit on a failure; leaves the bench released and IDLE); with
+  ``--protocol xcp --a2l FILE`` the rules of an XCP slave against its A2L (on UDP or CAN).
 * ``dbc`` - writes the bench DBC with a bench's base id applied (absolute frame ids), for
   decoding a bus log in CANalyzer, CANape, asammdf or ``cantools decode``.
 * ``tune`` - a HIL tuning campaign (e.g. the shipped ``hil_vcan``): the NSGA-II tuner, store and
@@ -76,9 +77,18 @@ def add_subparser(subparsers: argparse._SubParsersAction) -> None:
     st.add_argument("--listen", type=float, default=0.5, help="listening time in s (default 0.5)")
     st.set_defaults(func=run_status)
 
-    c = sub.add_parser("conformance", help="check a bench on a bus against the rules of PROTOCOL.md")
+    c = sub.add_parser("conformance", help="check a bench against the rules of PROTOCOL.md (or its XCP slave "
+                                           "against its A2L)")
     _add_bus_args(c)
     c.add_argument("--base-id", type=_base_id, default=0x100, help="CAN id of offset 0 (default 0x100)")
+    c.add_argument("--protocol", choices=("mptsc", "xcp"), default="mptsc",
+                   help="mptsc: PROTOCOL.md on the bus (default); xcp: the XCP slave the --a2l describes")
+    c.add_argument("--a2l", metavar="FILE", help="the bench's A2L (--protocol xcp)")
+    c.add_argument("--transport", choices=("udp", "can"), default="udp",
+                   help="XCP transport (default udp; can: on the bus the bus options give)")
+    c.add_argument("--host", help="XCP on UDP: the slave's address (default: the A2L's)")
+    c.add_argument("--port", type=int, help="XCP on UDP: the slave's port (default: the A2L's)")
+    c.add_argument("--lease", type=float, default=1.0, metavar="S", help="the bench's lease in s (default 1.0)")
     c.set_defaults(func=run_conformance)
 
     d = sub.add_parser("dbc", help="write the bench DBC with absolute frame ids (base id + offset)")
@@ -130,14 +140,25 @@ def run_status(args: argparse.Namespace) -> int:
 
 
 def run_conformance(args: argparse.Namespace) -> int:
-    from hil.host import run_conformance as check
-    from hil.protocol import open_bus
+    def show(line: str) -> None:
+        print(line, flush=True)
 
-    bus = open_bus(None, windows=[args.base_id], overrides=_bus_overrides(args))
-    try:
-        results = check(bus, args.base_id, print_fn=lambda line: print(line, flush=True))
-    finally:
-        bus.shutdown()
+    if args.protocol == "xcp":
+        from hil.host import run_xcp_conformance
+
+        if not args.a2l:
+            raise ValueError("bench conformance --protocol xcp: give the bench's --a2l FILE")
+        results = run_xcp_conformance(args.a2l, args.transport, host=args.host, port=args.port,
+                                      bus_config=_bus_overrides(args), lease_s=args.lease, print_fn=show)
+    else:
+        from hil.host import run_conformance as check
+        from hil.protocol import open_bus
+
+        bus = open_bus(None, windows=[args.base_id], overrides=_bus_overrides(args))
+        try:
+            results = check(bus, args.base_id, print_fn=show)
+        finally:
+            bus.shutdown()
     failed = [r for r in results if not r.passed]
     print(f"{len(results) - len(failed)} of {len(results)} rules passed")
     return 1 if failed else 0

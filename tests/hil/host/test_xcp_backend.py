@@ -22,7 +22,7 @@ from hil.config.ident import ident_config_hash
 from hil.errors import BenchBusy, BenchRefused, HashMismatch
 from hil.host.runner import BenchRunner, RetryPolicy, ScenarioJob
 from hil.host.xcp_backend import XcpBench, XcpError, XcpTarget
-from hil.protocol.codec import Codec, ErrorCode, Offset, Outcome
+from hil.protocol.codec import BenchState, Codec, ErrorCode, Offset, Outcome
 from hil.protocol.params import BenchParams
 from hil.protocol.upload import UploadReceiver
 from hil.protocol.xcp_map import SEG_CAL, SEG_STATUS
@@ -156,16 +156,16 @@ def test_writes_outside_the_calibration_and_out_of_range_are_refused(bench, chas
     x = _xcp(bench, chash)
     try:
         x.connect()
-        m = x._master
+        m = x.master
         for ext, code in ((SEG_STATUS, "ERR_ACCESS_DENIED"), (7, "ERR_OUT_OF_RANGE")):
             with pytest.raises(XcpError, match=code):
-                x._call("DOWNLOAD", lambda ext=ext: (m.setMta(0, ext), m.download(b"\0\0\0\0")))
+                x.command("DOWNLOAD", lambda ext=ext: (m.setMta(0, ext), m.download(b"\0\0\0\0")))
         with pytest.raises(XcpError, match="ERR_OUT_OF_RANGE"):  # lambda = 0 (the bench takes 1e-6 .. 1000)
-            x._call("DOWNLOAD", lambda: (m.setMta(12, SEG_CAL), m.download(struct.pack("<f", 0.0))))
+            x.command("DOWNLOAD", lambda: (m.setMta(12, SEG_CAL), m.download(struct.pack("<f", 0.0))))
         with pytest.raises(XcpError, match="ERR_OUT_OF_RANGE"):  # past the calibration's 40 bytes
-            x._call("DOWNLOAD", lambda: (m.setMta(38, SEG_CAL), m.download(b"\0\0\0\0")))
+            x.command("DOWNLOAD", lambda: (m.setMta(38, SEG_CAL), m.download(b"\0\0\0\0")))
         with pytest.raises(XcpError, match="ERR_CMD_UNKNOWN"):
-            x._call("GET_VERSION", m.getVersion)
+            x.command("GET_VERSION", m.getVersion)
     finally:
         x.close()
 
@@ -210,3 +210,31 @@ def test_experiment_over_xcp_on_can_records_what_protocol_md_records(tmp_path) -
         bench_bus.shutdown()
     assert m.outcome is Outcome.COMPLETE
     assert m.record == _protocol_record(DEFAULT_CONFIG, PARAMS, build="pytest-double")
+
+
+def test_conformance_over_udp_passes_and_an_epk_mismatch_fails(bench, tmp_path, capsys) -> None:
+    """``mptsc bench conformance --protocol xcp`` against the C slave: every rule passes, one line
+    each, the bench left IDLE and free; an A2L of another build fails the check at CONNECT."""
+    from mptsc.cli import main
+
+    port, a2l = bench
+    assert main(["bench", "conformance", "--protocol", "xcp", "--a2l", str(a2l), "--port", str(port),
+                 "--lease", str(LEASE_MS / 1000)]) == 0
+    out = capsys.readouterr().out
+    rules = ("connect", "epk", "read-back", "range", "write-protect", "checksum", "start-crc", "experiment",
+             "unknown-command", "exclusive", "lease")
+    assert [r for r in rules if f"PASS  {r}:" not in out] == [], out
+    assert f"{len(rules)} of {len(rules)} rules passed" in out
+    free = XcpBench("after", a2l, XcpTarget("udp", port=port), config_hash=None, lease_s=LEASE_MS / 1000)
+    free.connect()  # the check released the bench
+    try:
+        assert free.status()["state"] == BenchState.IDLE
+    finally:
+        free.close()
+    text = Path(a2l).read_text(encoding="utf-8")
+    epk = text.split("EPK ", 1)[1].split()[0].strip('"')
+    other = tmp_path / "other.a2l"
+    other.write_text(text.replace(epk, epk[:-1] + ("0" if epk[-1] != "0" else "1")), encoding="utf-8")
+    assert main(["bench", "conformance", "--protocol", "xcp", "--a2l", str(other), "--port", str(port)]) == 1
+    out = capsys.readouterr().out
+    assert "EPK" in out and "0 of 1 rules passed" in out
