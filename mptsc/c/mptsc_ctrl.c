@@ -13,6 +13,15 @@
 #else
 #define MPTSC_LABS fabs
 #endif
+/* unrolling hints for GCC and clang (the loops over the dimensions are short and fixed; the
+ * candidate loops are unrolled by two); other compilers ignore them */
+#if defined(__GNUC__)
+#define MPTSC_UNROLL_ALL _Pragma("GCC unroll 16")
+#define MPTSC_UNROLL_TWO _Pragma("GCC unroll 2")
+#else
+#define MPTSC_UNROLL_ALL
+#define MPTSC_UNROLL_TWO
+#endif
 
 static int mptsc_choose_index(const mptsc_real_t *costs, const mptsc_real_t *violation)
 {
@@ -119,9 +128,11 @@ static mptsc_real_t mptsc_term(mptsc_real_t u, mptsc_real_t a0, mptsc_real_t g0,
                                int with_effort)
 {
     const mptsc_real_t wt = (a0 + u * g0) * side < (mptsc_real_t)0 ? zeta : (mptsc_real_t)1;
-    mptsc_real_t square = (mptsc_real_t)0, term;
+    const mptsc_real_t e0 = zq[0] + u * hq[0];
+    mptsc_real_t square = e0 * e0, term; /* = 0 + e0 e0: a square is never -0 */
     int q;
-    for (q = 0; q < MPTSC_M; ++q) {
+    MPTSC_UNROLL_ALL
+    for (q = 1; q < MPTSC_M; ++q) {
         const mptsc_real_t e = zq[q] + u * hq[q];
         square += e * e;
     }
@@ -148,15 +159,21 @@ static void mptsc_costs(const mptsc_tables_t *t, const mptsc_candidates_t *c, co
             hq[q] = t->gamma_f[l][q];
         }
         if (r != (mptsc_real_t)0) {
-            if (l == 0)
+            if (l == 0) {
+                MPTSC_UNROLL_TWO
                 for (j = 0; j < MPTSC_NU; ++j) costs[j] = weight * mptsc_term(inputs[j], a0, g0, side, zeta, zq, hq, r, 1);
-            else
+            } else {
+                MPTSC_UNROLL_TWO
                 for (j = 0; j < MPTSC_NU; ++j) costs[j] += weight * mptsc_term(inputs[j], a0, g0, side, zeta, zq, hq, r, 1);
+            }
         } else {
-            if (l == 0)
+            if (l == 0) {
+                MPTSC_UNROLL_TWO
                 for (j = 0; j < MPTSC_NU; ++j) costs[j] = weight * mptsc_term(inputs[j], a0, g0, side, zeta, zq, hq, r, 0);
-            else
+            } else {
+                MPTSC_UNROLL_TWO
                 for (j = 0; j < MPTSC_NU; ++j) costs[j] += weight * mptsc_term(inputs[j], a0, g0, side, zeta, zq, hq, r, 0);
+            }
         }
     }
 }
@@ -172,12 +189,14 @@ MPTSC_API int mptsc_select(const mptsc_tables_t *t, const mptsc_candidates_t *c,
     for (l = 0; l < MPTSC_NP; ++l) {
         for (i = 0; i < MPTSC_PC; ++i) {
             mptsc_real_t s = 0;
+            MPTSC_UNROLL_ALL
             for (k = 0; k < MPTSC_PC; ++k) s += t->phi[l][i][k] * x[k];
             w->b[l][i] = s;
             if (!(MPTSC_RABS(s) + t->reach[l][i] < MPTSC_SAFE_MAGNITUDE)) safe = 0;
         }
         for (q = 0; q < MPTSC_M; ++q) {
             mptsc_real_t s = 0;
+            MPTSC_UNROLL_ALL
             for (k = 0; k < MPTSC_PC; ++k) s += t->factor[q][k] * (w->b[l][k] - x_f[k]);
             w->z[l][q] = s;
         }
