@@ -167,10 +167,10 @@ def mpc_prepare(const, state, run, k, x_min, x_max, z, x_f, box_lo, box_hi):  # 
 
 
 @njit(cache=True)
-def mpc_advance(plant_kind, plant_params, noise, const, state, run, rec, k, v, held, z, x_f,
+def mpc_advance(plant_kind, plant_params, noise, const, state, run, rec, k, v, z, x_f,
                 valve_work):  # pragma: no cover - compiled
-    """Step 3 of sample k (module doc) with the lanes' moves v (L,) (held[c]: lane c's QP
-    failed, its input is held) chosen at z, x_f (pc, L) (recorded with the controller record,
+    """Step 3 of sample k (module doc) with the lanes' moves v (L,) (NaN: lane c's QP failed,
+    its input is held) chosen at z, x_f (pc, L) (recorded with the controller record,
     as the MPTSC loop records them, with the previous move); returns the lanes still running."""
     n_l = state.x.shape[0]
     po = const.obs_phi.shape[0]
@@ -191,7 +191,7 @@ def mpc_advance(plant_kind, plant_params, noise, const, state, run, rec, k, v, h
     for c in range(n_l):
         if not alive[c]:
             continue
-        if not held[c]:
+        if not np.isnan(v[c]):
             state.v_prev[c] = v[c]
             u[c] = integrate(const.input_rate, u[c], v[c], const.dt, const.u_min, const.u_max, ff)
         elif const.input_rate:
@@ -239,8 +239,7 @@ def run_mpc(plant_kind: int, plant_params: np.ndarray, noise: np.ndarray, const:
     x_f = np.zeros((pc, n_l))
     box_lo = np.zeros((pc, n_l))
     box_hi = np.zeros((pc, n_l))
-    v = np.zeros(n_l)
-    held = np.zeros(n_l, dtype=np.bool_)
+    v = np.zeros(n_l)  # this sample's moves, NaN where the QP failed
     fallbacks = np.zeros(n_l, dtype=np.int64)
     lanes_plant = plant_kind == PLANT_VALVE and n_l >= VALVE_LANES_MIN
     valve_work = valve_lane_workspace(n_l if lanes_plant else 0)
@@ -262,12 +261,11 @@ def run_mpc(plant_kind: int, plant_params: np.ndarray, noise: np.ndarray, const:
             solve, f_c, up_c, lo_c, scale = calls[c][models[c]]
             move = float(solve(f_c, up_c, lo_c)[0]) * scale
             if math.isfinite(move):
-                held[c] = False
                 v[c] = move
             else:
-                held[c] = True
+                v[c] = math.nan
                 fallbacks[c] += 1
-        if mpc_advance(plant_kind, plant_params, noise, const, state, run, rec, k, v, held, z, x_f, valve_work) == 0:
+        if mpc_advance(plant_kind, plant_params, noise, const, state, run, rec, k, v, z, x_f, valve_work) == 0:
             break
     state.k[0] = run.n_pre + run.n_steps
     return fallbacks

@@ -42,6 +42,9 @@ def test_the_table_covers_every_new_option():
     before = {"kind", "input_rate", "n_u", "n_points", "u_min", "u_max", "v_min", "v_max", "r", "q_diag",
               "prediction"}
     observer_before = {"enabled", "speed", "disturbance"}
+    # [controller.mpc] is read by kind = "mpc" only, which the benches and the export refuse by
+    # name (tests/hil/bench/test_mpc_refused.py); tuning's hash covers it as every other field
+    before |= {"mpc"}
     new = {f"controller.{n}" for n in ControllerConfig.model_fields if n not in before}
     new |= {f"observer.{n}" for n in ObserverConfig.model_fields if n not in observer_before}
     assert new == set(NEW_OPTIONS)
