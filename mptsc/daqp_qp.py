@@ -90,7 +90,14 @@ class DaqpQp:
         """One ``update`` and one ``solve`` with the linear term f (n,) and the bounds upper,
         lower (n + m,) of :meth:`vectors` (or the loop's compiled twin); the solution w (n,), NaN
         (n,) on a failure (counted in :attr:`failures`)."""
-        self._model.update(f=f, bupper=upper, blower=lower)
+        if self._model.update(f=f, bupper=upper, blower=lower) < 0:
+            # DAQP's update found the bounds infeasible and kept the previous data, whose solve
+            # would look optimal (daqp 0.11.0): a failure without a solve
+            self.last_flag = -1
+            self.last_iterations = 0
+            self.last_solve_s = 0.0
+            self.failures += 1
+            return np.full(self._n, np.nan)
         w, _, flag, info = self._model.solve()
         self.last_flag = int(flag)
         self.last_iterations = int(info["iterations"])

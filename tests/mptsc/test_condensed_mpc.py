@@ -105,6 +105,22 @@ def test_infeasible_hard_box_is_a_counted_failure() -> None:
     assert np.all(np.isnan(w)) and solver.failures == 1 and solver.last_flag < 0
 
 
+def test_bounds_refused_by_the_update_are_a_failure_and_the_next_sample_solves() -> None:
+    """DAQP's update() refuses crossed row bounds (lower > upper) and keeps the previous data,
+    whose solve would look optimal: that sample is a failure, and the next one solves as a
+    fresh model does."""
+    Phi, Gam, x_min, x_max = _model()
+    qp = condense(Phi, Gam, np.array([1.0, 0.0, 0.0, 0.0]), 1e-5, BLOCKS, (-1.0, 1.0), x_min, x_max)
+    solver = DaqpQp(qp)
+    z, x_f = np.array([0.2, 0.0, 0.0, 0.3]), np.array([1.0, 0.0, 0.0, 0.0])
+    assert np.all(np.isfinite(solver.solve(z, x_f, x_min, x_max)))
+    w = solver.solve(z, x_f, x_max, x_min)  # the box crossed: lower > upper on every box row
+    assert np.all(np.isnan(w)) and solver.failures == 1 and solver.last_flag < 0
+    again = solver.solve(np.zeros(4), x_f, x_min, x_max)
+    np.testing.assert_allclose(again, DaqpQp(qp).solve(np.zeros(4), x_f, x_min, x_max), atol=1e-9)
+    assert solver.failures == 1
+
+
 def test_block_lengths_and_box_samples() -> None:
     assert block_lengths(100, 1) == (100,)
     assert block_lengths(100, 4) == (1, 33, 33, 33)

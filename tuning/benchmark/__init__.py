@@ -6,7 +6,8 @@ never by timed assertions in tests.
 
 Published (loaded lazily, so importing the package compiles nothing and loads no osqp or ray):
 :func:`controller_benchmark` (:class:`ControllerBenchmark`; :func:`peer_key` names a peer's
-figures), :func:`startup_seconds`, :class:`OsqpMpc`, :func:`record_closed_loop` and
+figures), :func:`startup_seconds`, :class:`OsqpMpc`, :class:`DaqpMpc` (``DAQP_HORIZONS``),
+:func:`record_closed_loop` and
 :func:`tune_benchmark` (:class:`TuneBenchmark`); :func:`measure_compile` (:class:`CompileMeasurement`
 of two :class:`RunMeasurement`, the commands of :func:`default_commands`, the ``TARGET_*`` figures).
 """
@@ -27,6 +28,8 @@ _LAZY = {
     "peer_key": "tuning.benchmark.controller",
     "startup_seconds": "tuning.benchmark.controller",
     "OsqpMpc": "tuning.benchmark.osqp_peer",
+    "DaqpMpc": "tuning.benchmark.daqp_peer",
+    "DAQP_HORIZONS": "tuning.benchmark.controller",
     "record_closed_loop": "tuning.benchmark.timing",
     "TuneBenchmark": "tuning.benchmark.tune_speed",
     "tune_benchmark": "tuning.benchmark.tune_speed",
@@ -41,6 +44,7 @@ _LAZY = {
 }
 
 __all__ = [
+    "DAQP_HORIZONS",
     "FIRST_CONTROLLER_CODE",
     "PEER_CONSTRAINTS",
     "PEER_FORMULATIONS",
@@ -49,6 +53,7 @@ __all__ = [
     "TARGET_FIRST_SECOND_RATIO",
     "CompileMeasurement",
     "ControllerBenchmark",
+    "DaqpMpc",
     "OsqpMpc",
     "RunMeasurement",
     "TuneBenchmark",
@@ -60,7 +65,7 @@ __all__ = [
     "startup_seconds",
     "tune_benchmark",
     # sub-modules
-    "compile_time", "controller", "osqp_peer", "timing", "tune_speed",
+    "compile_time", "controller", "daqp_peer", "osqp_peer", "timing", "tune_speed",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -74,6 +79,7 @@ if TYPE_CHECKING:  # pragma: no cover
         measure_compile,
     )
     from tuning.benchmark.controller import (
+        DAQP_HORIZONS,
         FIRST_CONTROLLER_CODE,
         PEER_CONSTRAINTS,
         PEER_FORMULATIONS,
@@ -82,6 +88,7 @@ if TYPE_CHECKING:  # pragma: no cover
         peer_key,
         startup_seconds,
     )
+    from tuning.benchmark.daqp_peer import DaqpMpc
     from tuning.benchmark.osqp_peer import OsqpMpc
     from tuning.benchmark.timing import record_closed_loop
     from tuning.benchmark.tune_speed import TuneBenchmark, tune_benchmark

@@ -1,12 +1,15 @@
 """``mptsc benchmark controller``: step times of the MPTSC kernel (in a compiled loop, per Python
 call, per step) on the paper's benchmark plant against OSQP MPC peers (condensed and sparse; input
-box only, hard state box, soft state box), and start-up times of fresh interpreters.
+box only, hard state box, soft state box) and DAQP peers (condensed, hard state box, N = 5 and 50),
+and start-up times of fresh interpreters.
 
 The step sequence: 20 s at 100 Hz of position steps 1, −0.5, 0.5, 0 (every 5 s) on the Euler-
 discretised plant of eq. 7. Each OSQP peer (:class:`tuning.benchmark.osqp_peer.OsqpMpc`) runs its
 own closed loop over the whole sequence (its warm start follows its own solutions); its model is
 the Euler plant itself, so the hard box stays feasible as far as OSQP's tolerances allow. Every
-peer step = one ``update()`` + one ``solve()``, timed as a Python call.
+peer step = one ``update()`` + one ``solve()``, timed as a Python call. The DAQP peers
+(:class:`tuning.benchmark.daqp_peer.DaqpMpc`, the valve MPC's solver and settings) run the same way;
+beside the Python call their figures carry DAQP's own solve time (``..._solver_us``).
 """
 
 from __future__ import annotations
@@ -26,6 +29,7 @@ from mptsc.controller import TrajectorySetController
 from mptsc.inputs import equidistant_inputs
 from mptsc.peer_mpc import Formulation, MpcBounds, MpcProblem, StateConstraints
 from plant_models.linear_benchmark import benchmark_plant, euler_step_matrices
+from tuning.benchmark.daqp_peer import DaqpMpc
 from tuning.benchmark.osqp_peer import OsqpMpc
 from tuning.benchmark.timing import (
     call_seconds,
@@ -38,11 +42,13 @@ from tuning.benchmark.timing import (
 )
 from tuning.paper.plant import CONSTRAINED_X_MAX
 
-__all__ = ["FIRST_CONTROLLER_CODE", "PEER_CONSTRAINTS", "PEER_FORMULATIONS", "ControllerBenchmark",
-           "controller_benchmark", "peer_key", "startup_seconds"]
+__all__ = ["DAQP_HORIZONS", "FIRST_CONTROLLER_CODE", "PEER_CONSTRAINTS", "PEER_FORMULATIONS",
+           "ControllerBenchmark", "controller_benchmark", "peer_key", "startup_seconds"]
 
 PEER_FORMULATIONS: tuple[Formulation, ...] = ("condensed", "sparse")
 PEER_CONSTRAINTS: tuple[StateConstraints, ...] = ("input", "state_hard", "state_soft")
+#: horizons [steps] of the DAQP peers (condensed, hard state box)
+DAQP_HORIZONS: tuple[int, ...] = (5, 50)
 
 #: Python code that makes and steps a first controller (the start-up figure of a fresh interpreter).
 FIRST_CONTROLLER_CODE = (
@@ -52,18 +58,20 @@ FIRST_CONTROLLER_CODE = (
 )
 
 
-def peer_key(formulation: str, constraints: str, horizon: int) -> str:
-    """JSON key stem of one OSQP peer, e.g. ``osqp_condensed_state_hard_n50``."""
-    return f"osqp_{formulation}_{constraints}_n{horizon}"
+def peer_key(formulation: str, constraints: str, horizon: int, solver: str = "osqp") -> str:
+    """JSON key stem of one peer, e.g. ``osqp_condensed_state_hard_n50``,
+    ``daqp_condensed_state_hard_n5``."""
+    return f"{solver}_{formulation}_{constraints}_n{horizon}"
 
 
 @dataclass(frozen=True)
 class ControllerBenchmark:
     """The figures: ``rows`` one per MPTSC configuration (n_inputs, n_points, state_box, in-loop,
     Python-call and per-step µs, every peer's median / p99 / max µs, failures and box excess, and
-    the ratio of the condensed hard-box peer to the in-loop step); ``peers`` one per OSQP peer
-    (key, n_var, n_con, median, p99, max, failures, excess); the clock overhead [µs] included in
-    every per-step figure."""
+    the ratio of the condensed hard-box OSQP peer to the in-loop step); ``peers`` one per OSQP or
+    DAQP peer (key, n_var, n_con, median, p99, max, failures, excess; DAQP's also ``solver_median``,
+    ``solver_p99``, ``solver_max``: its own solve time); the clock overhead [µs] included in every
+    per-step figure."""
 
     rows: list[dict[str, Any]]
     peers: list[dict[str, Any]]
@@ -101,6 +109,22 @@ def controller_benchmark(seconds: float = 0.3, horizon: int = 50) -> ControllerB
             peers[f"{key}_box_excess"] = excess
             peer_info.append({"key": key, "n_var": mpc.n_variables, "n_con": mpc.n_constraints,
                               **stats, "failures": mpc.failures, "excess": excess})
+    for n in DAQP_HORIZONS:
+        problem = MpcProblem(F, G, n, [1.0, 0.0, 0.0, 0.0], 1e-6, MpcBounds(-1000.0, 1000.0, -x_box, x_box),
+                             formulation="condensed", constraints="state_hard")
+        daqp_mpc = DaqpMpc(problem)
+        step_s, states = peer_closed_loop_seconds(daqp_mpc.step, F, G, targets)
+        stats = step_statistics(step_s)
+        own = step_statistics(np.asarray(daqp_mpc.solve_seconds))
+        key = peer_key("condensed", "state_hard", n, solver="daqp")
+        excess = float(np.max(np.abs(states[:, 1:3]) - x_box[1:3]))
+        peers.update({f"{key}_us": stats["median"], f"{key}_p99_us": stats["p99"], f"{key}_max_us": stats["max"],
+                      f"{key}_solver_us": own["median"], f"{key}_solver_p99_us": own["p99"],
+                      f"{key}_solver_max_us": own["max"], f"{key}_failures": daqp_mpc.failures,
+                      f"{key}_box_excess": excess})
+        peer_info.append({"key": key, "n_var": daqp_mpc.n_variables, "n_con": daqp_mpc.n_constraints, **stats,
+                          "failures": daqp_mpc.failures, "excess": excess, "solver_median": own["median"],
+                          "solver_p99": own["p99"], "solver_max": own["max"]})
     reference = peers[f"{peer_key('condensed', 'state_hard', horizon)}_us"]
 
     rows = []

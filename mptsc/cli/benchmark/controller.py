@@ -1,5 +1,6 @@
 """Step time of the MPTSC kernel (in a compiled loop, per Python call, per step) against OSQP MPC
-peers (condensed and sparse; input box only, hard state box, soft state box)."""
+peers (condensed and sparse; input box only, hard state box, soft state box) and DAQP peers
+(condensed, hard state box, N = 5 and 50)."""
 
 from __future__ import annotations
 
@@ -14,7 +15,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument("--no-startup", action="store_true", help="skip the compile/start-up runs")
     parser.add_argument(
-        "--horizon", type=int, default=50, help="OSQP peers' horizon N in steps (default 50)"
+        "--horizon", type=int, default=50,
+        help="OSQP peers' horizon N in steps (default 50; the DAQP peers run N = 5 and 50)"
     )
 
 
@@ -57,6 +59,11 @@ def run(args: argparse.Namespace) -> int:
         print(f"{info['key']:<34} {info['n_var']:>5} {info['n_con']:>5} {info['median']:>10.1f}"
               f" {info['p99']:>9.1f} {info['max']:>9.1f} {info['failures']:>6}"
               f" {info['excess']:>10.2e}")
+    print("DAQP's own solve time (info['solve_time']) of its peers, without the Python call:")
+    for info in peer_info:
+        if "solver_median" in info:
+            print(f"{info['key']:<34} {'':>5} {'':>5} {info['solver_median']:>10.1f} {info['solver_p99']:>9.1f}"
+                  f" {info['solver_max']:>9.1f}")
     for row in rows:
         if row["n_inputs"] == 71 and row["n_points"] == 5:
             label = "with" if row["state_box"] else "without"

@@ -175,3 +175,35 @@ def test_hard_box_infeasible_counts_a_failure_soft_box_solves():
     soft = OsqpMpc(MpcProblem(F, G, 10, Q, R, BOUNDS, constraints="state_soft"))
     u0 = soft.step(x0, x_f)
     assert soft.failures == 0 and u0 == pytest.approx(-U_MAX, rel=1e-2)
+
+
+@pytest.mark.parametrize("constraints", ["input", "state_hard"])
+@pytest.mark.parametrize("case", range(len(CASES)))
+def test_daqp_peer_matches_reference_qp(constraints, case):
+    """The DAQP peer of ``benchmark controller`` (condensed) against the same SLSQP reference."""
+    pytest.importorskip("daqp")
+    from tuning.benchmark.daqp_peer import DaqpMpc
+
+    x0, N = CASES[case]
+    F, G = _plant()
+    x_f = np.array([1.0, 0.0, 0.0, 0.0])
+    mpc = DaqpMpc(MpcProblem(F, G, N, Q, R, BOUNDS, constraints=constraints))
+    u = mpc.inputs(mpc.solve(x0, x_f))
+    assert mpc.failures == 0 and len(mpc.solve_seconds) == 1
+    u_ref, _ = _reference(F, G, x0, x_f, N, constraints)
+    assert _objective(F, G, x0, x_f, u) == pytest.approx(_objective(F, G, x0, x_f, u_ref), rel=1e-5, abs=1e-9)
+    assert np.all(np.abs(u) <= U_MAX * (1 + 1e-9))
+    if constraints == "state_hard":
+        assert np.all(np.abs(_states(F, G, x0, u)[:, 1:3]) <= X_MAX[1:3] + 1e-6)
+
+
+def test_daqp_peer_counts_an_infeasible_box_and_refuses_the_soft_one():
+    pytest.importorskip("daqp")
+    from tuning.benchmark.daqp_peer import DaqpMpc
+
+    F, G = _plant()
+    hard = DaqpMpc(MpcProblem(F, G, 10, Q, R, BOUNDS, constraints="state_hard"))
+    assert np.isnan(hard.step(np.array([0.0, 0.55, 2.9, 5.0]), np.array([1.0, 0.0, 0.0, 0.0])))
+    assert hard.failures == 1
+    with pytest.raises(ValueError, match="state_soft"):
+        DaqpMpc(MpcProblem(F, G, 10, Q, R, BOUNDS, constraints="state_soft"))
