@@ -31,6 +31,25 @@ def write_config(path: Path, **overrides) -> Path:
     return path
 
 
+def tiny_valve_config(tmp_path: Path, n_gen: int, name: str = "valve_mpc") -> Path:
+    """``configs/<name>.toml`` (a valve config extending valve_base.toml) on a tiny budget
+    (4 x *n_gen*, serial) and 20 ms steps, no robustness check, written into *tmp_path*."""
+    from mptsc.config_io import read_toml, write_toml
+
+    data = read_toml(REPO / "configs" / f"{name}.toml")
+    for sc in data["scenarios"]["train"] + data["scenarios"]["validation"]:
+        sc["duration_s"] = 0.02  # 200 samples
+    data["algorithm"].update(pop_size=4, n_gen=n_gen)
+    data["parallel"].update(backend="serial", chunk_size=4)
+    data["robustness"]["enabled"] = False
+    data["model"]["source"] = str(REPO / "configs" / data["model"]["source"])
+    data["plant"]["valve_config"] = str(REPO / "configs" / data["plant"]["valve_config"])
+    data.pop("extends", None)
+    path = tmp_path / f"{name}_{n_gen}.toml"
+    write_toml(data, path)
+    return path
+
+
 def env() -> dict:
     e = dict(os.environ)
     e["PYTHONPATH"] = str(REPO) + (os.pathsep + e["PYTHONPATH"] if e.get("PYTHONPATH") else "")

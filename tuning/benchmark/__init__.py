@@ -7,7 +7,7 @@ never by timed assertions in tests.
 Published (loaded lazily, so importing the package compiles nothing and loads no osqp or ray):
 :func:`controller_benchmark` (:class:`ControllerBenchmark`; :func:`peer_key` names a peer's
 figures), :func:`startup_seconds`, :class:`OsqpMpc`, :class:`DaqpMpc` (``DAQP_HORIZONS``),
-:func:`record_closed_loop` and
+:func:`knee_compute` (:class:`KneeCompute`, ``benchmark knee``), :func:`record_closed_loop` and
 :func:`tune_benchmark` (:class:`TuneBenchmark`); :func:`measure_compile` (:class:`CompileMeasurement`
 of two :class:`RunMeasurement`, the commands of :func:`default_commands`, the ``TARGET_*`` figures).
 """
@@ -29,6 +29,8 @@ _LAZY = {
     "startup_seconds": "tuning.benchmark.controller",
     "OsqpMpc": "tuning.benchmark.osqp_peer",
     "DaqpMpc": "tuning.benchmark.daqp_peer",
+    "KneeCompute": "tuning.benchmark.knee_timing",
+    "knee_compute": "tuning.benchmark.knee_timing",
     "DAQP_HORIZONS": "tuning.benchmark.controller",
     "record_closed_loop": "tuning.benchmark.timing",
     "TuneBenchmark": "tuning.benchmark.tune_speed",
@@ -54,18 +56,20 @@ __all__ = [
     "CompileMeasurement",
     "ControllerBenchmark",
     "DaqpMpc",
+    "KneeCompute",
     "OsqpMpc",
     "RunMeasurement",
     "TuneBenchmark",
     "controller_benchmark",
     "default_commands",
+    "knee_compute",
     "measure_compile",
     "peer_key",
     "record_closed_loop",
     "startup_seconds",
     "tune_benchmark",
     # sub-modules
-    "compile_time", "controller", "daqp_peer", "osqp_peer", "timing", "tune_speed",
+    "compile_time", "controller", "daqp_peer", "knee_timing", "osqp_peer", "timing", "tune_speed",
 ]
 
 if TYPE_CHECKING:  # pragma: no cover
@@ -89,6 +93,7 @@ if TYPE_CHECKING:  # pragma: no cover
         startup_seconds,
     )
     from tuning.benchmark.daqp_peer import DaqpMpc
+    from tuning.benchmark.knee_timing import KneeCompute, knee_compute
     from tuning.benchmark.osqp_peer import OsqpMpc
     from tuning.benchmark.timing import record_closed_loop
     from tuning.benchmark.tune_speed import TuneBenchmark, tune_benchmark

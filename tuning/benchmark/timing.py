@@ -97,6 +97,14 @@ _clock_gettime.argtypes = [ctypes.c_int, ctypes.c_void_p]
 _clock_gettime.restype = ctypes.c_int
 
 
+@njit(cache=False, inline="always")
+def clock_ns(clock: np.ndarray) -> int:  # pragma: no cover - compiled
+    """CLOCK_MONOTONIC in ns, read inside compiled code into the scratch *clock* (2,) int64
+    (a function that calls it cannot be cached by numba, see above)."""
+    _clock_gettime(_CLOCK_MONOTONIC, clock.ctypes.data)
+    return clock[0] * 1_000_000_000 + clock[1]
+
+
 @njit(cache=False)
 def _timed_replay(tables: ControllerTables, work: Workspace, states: np.ndarray, targets: np.ndarray, passes: int,
                   out_ns: np.ndarray, clock: np.ndarray) -> int:  # pragma: no cover
@@ -106,21 +114,17 @@ def _timed_replay(tables: ControllerTables, work: Workspace, states: np.ndarray,
     checksum = 0
     for r in range(passes):
         for k in range(n):
-            _clock_gettime(_CLOCK_MONOTONIC, clock.ctypes.data)
-            t0 = clock[0] * 1_000_000_000 + clock[1]
+            t0 = clock_ns(clock)
             checksum += select_index(tables, states[k], targets[k], work)
-            _clock_gettime(_CLOCK_MONOTONIC, clock.ctypes.data)
-            out_ns[r * n + k] = clock[0] * 1_000_000_000 + clock[1] - t0
+            out_ns[r * n + k] = clock_ns(clock) - t0
     return checksum
 
 
 @njit(cache=False)
 def _timer_overhead(passes: int, out_ns: np.ndarray, clock: np.ndarray) -> None:  # pragma: no cover
     for r in range(passes):
-        _clock_gettime(_CLOCK_MONOTONIC, clock.ctypes.data)
-        t0 = clock[0] * 1_000_000_000 + clock[1]
-        _clock_gettime(_CLOCK_MONOTONIC, clock.ctypes.data)
-        out_ns[r] = clock[0] * 1_000_000_000 + clock[1] - t0
+        t0 = clock_ns(clock)
+        out_ns[r] = clock_ns(clock) - t0
 
 
 def per_step_seconds(

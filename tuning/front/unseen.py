@@ -16,7 +16,7 @@ import numpy as np
 
 from tuning.front.inspect import pick_index
 from tuning.front.run_reader import RunReader
-from tuning.search.config import load_config
+from tuning.search.config import TuneConfig, load_config
 from tuning.search.evaluator import Candidate, SimulationEvaluator
 from tuning.sim.config import Scenario
 from tuning.sim.metrics import step_metrics
@@ -69,15 +69,21 @@ class StepResult:
                 "n_steps": int(self.rise_s.size), "n_ok": int(np.sum(self.ok))}
 
 
-def knee_on_steps(reader: RunReader, steps: list[Scenario]) -> StepResult:
-    """The knee of the run at *reader* re-simulated on *steps* with the run's own config
-    (``config.toml`` of the run directory; the steps replace its scenarios)."""
+def knee_candidate(reader: RunReader) -> tuple[TuneConfig, Candidate]:
+    """The run's own config (``config.toml`` of the run directory) and its knee as a candidate
+    (id and decision variables in natural units)."""
     archive = reader.archive()
     index = pick_index(archive, knee=True)
     params = {name: float(v) for name, v in zip(archive.var_names, archive.P[index], strict=True)}
-    cfg = load_config(reader.path / "config.toml")
+    return load_config(reader.path / "config.toml"), Candidate(str(archive.ids[index]), params)
+
+
+def knee_on_steps(reader: RunReader, steps: list[Scenario]) -> StepResult:
+    """The knee of the run at *reader* re-simulated on *steps* with the run's own config
+    (:func:`knee_candidate`; the steps replace its scenarios)."""
+    cfg, knee = knee_candidate(reader)
     evaluator = SimulationEvaluator(cfg)
-    batch, _ = evaluator.simulate([Candidate(str(archive.ids[index]), params)], steps)
+    batch, _ = evaluator.simulate([knee], steps)
     rows, oks = [], []
     for s, sc in enumerate(steps):
         n = int(batch.n_steps[s])
@@ -86,7 +92,7 @@ def knee_on_steps(reader: RunReader, steps: list[Scenario]) -> StepResult:
         rows.append(m[:3])
         oks.append(ok)
     r = np.asarray(rows, float)
-    return StepResult(reader.name, str(archive.ids[index]), r[:, 0], r[:, 1], r[:, 2], np.asarray(oks, bool))
+    return StepResult(reader.name, knee.id, r[:, 0], r[:, 1], r[:, 2], np.asarray(oks, bool))
 
 
 def unseen_table(a: StepResult, *others: StepResult) -> dict[str, Any]:

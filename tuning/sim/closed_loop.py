@@ -16,6 +16,7 @@ its state).
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import NamedTuple
 
@@ -196,6 +197,9 @@ class LoopSetup:
     move_bounds: tuple[float, float] = (-math.inf, math.inf)
     #: kind = "mpc": the soft state box (None: hard)
     mpc_soft: SoftBox | None = None
+    #: kind = "mpc": makes the QP solver workspace of one lane, local model and scenario from its
+    #: condensed QP (DAQP's; ``mptsc benchmark knee`` passes a subclass that times every solve)
+    qp_solver: Callable[[CondensedQp], DaqpQp] = DaqpQp
 
     @property
     def n_models(self) -> int:
@@ -443,7 +447,7 @@ def run_mpc_batch(setup: LoopSetup, params: list[dict], scen: BatchScenarios, st
         try:
             candidate = candidate_qps(setup, prm)
             for qp in candidate:  # DAQP's setup once here, so a candidate it refuses is known up front
-                DaqpQp(qp)
+                DaqpQp(qp)  # the plain workspace: the check is not a sample (qp_solver may time them)
             qps.append(candidate)
         except ValueError:
             qps.append(None)
@@ -471,7 +475,7 @@ def run_mpc_batch(setup: LoopSetup, params: list[dict], scen: BatchScenarios, st
                     rec.status[c0 + c, s] = STATUS_DIVERGED
                     lane_qps.append([])
                 else:
-                    lane_qps.append([DaqpQp(qp) for qp in built])
+                    lane_qps.append([setup.qp_solver(qp) for qp in built])
             fallbacks[c0:c1, s] = run_mpc(setup.plant_kind, params_s, noise, const, lane_qps, setup.x_min,
                                           setup.x_max, state, run, rec)
             states[c0:c1, s] = state.x

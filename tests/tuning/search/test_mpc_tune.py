@@ -11,25 +11,9 @@ import pytest
 
 import tuning
 from mptsc.cli import main
-from mptsc.config_io import read_toml, write_toml
-from tests.tuning.tune_helpers import REPO
+from tests.tuning.tune_helpers import tiny_valve_config
 
 pytestmark = pytest.mark.slow  # about 13 s (tune, resume, report; more on a cold numba cache)
-
-
-def _config(tmp_path: Path, n_gen: int) -> Path:
-    data = read_toml(REPO / "configs" / "valve_mpc.toml")
-    for sc in data["scenarios"]["train"] + data["scenarios"]["validation"]:
-        sc["duration_s"] = 0.02  # 200 samples
-    data["algorithm"].update(pop_size=4, n_gen=n_gen)
-    data["parallel"].update(backend="serial", chunk_size=4)
-    data["robustness"]["enabled"] = False
-    data["model"]["source"] = str(REPO / "configs" / data["model"]["source"])
-    data["plant"]["valve_config"] = str(REPO / "configs" / data["plant"]["valve_config"])
-    data.pop("extends", None)
-    path = tmp_path / f"mpc_{n_gen}.toml"
-    write_toml(data, path)
-    return path
 
 
 def _rows(run: Path) -> list[tuple]:
@@ -43,7 +27,7 @@ def _rows(run: Path) -> list[tuple]:
 
 def test_the_mpc_tunes_resumes_and_reports(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     full = tmp_path / "full"
-    tuning.tune(_config(tmp_path, 2), full)
+    tuning.tune(tiny_valve_config(tmp_path, 2), full)
     rows = _rows(full)
     assert len(rows) == 8 and all(r[6] is not None and r[6] >= 0 for r in rows)  # the fallbacks archived
     part = tmp_path / "part"  # the run killed after the first generation, then resumed
@@ -53,7 +37,8 @@ def test_the_mpc_tunes_resumes_and_reports(tmp_path: Path, capsys: pytest.Captur
         con.execute("DELETE FROM evaluations WHERE gen > 0")
         con.execute("DELETE FROM generations WHERE gen > 0")
     con.close()
-    assert main(["tune", str(_config(tmp_path, 2)), "--out", str(part), "--resume", "--serial", "--quiet"]) == 0
+    cfg = str(tiny_valve_config(tmp_path, 2))
+    assert main(["tune", cfg, "--out", str(part), "--resume", "--serial", "--quiet"]) == 0
     assert _rows(part) == rows
     assert main(["front", "show", str(part), "--json"]) == 0
     assert '"knee"' in capsys.readouterr().out
