@@ -50,8 +50,9 @@ def test_layout_equals_the_c_header():
         assert macros[f"XCP_ST_{key}"] == f.offset
 
 
-@pytest.mark.skipif(shutil.which("a2ltool") is None, reason="a2ltool (PyPI package a2ltool) not installed")
 def test_a2ltool_strict_check(a2l, tmp_path):
+    if shutil.which("a2ltool") is None:  # a tool the suite needs fails, never skips (tests/run installs it)
+        pytest.fail("a2ltool (PyPI package a2ltool, in the test extra) is not installed: pip install -e '.[test]'")
     proc = subprocess.run(["a2ltool", str(a2l), "--check", "--strict"], capture_output=True, text=True)
     assert proc.returncode == 0, proc.stdout + proc.stderr
     bad = tmp_path / "bad.a2l"
