@@ -34,7 +34,7 @@ from mptsc.kernel import ControllerTables, assemble_tables, new_workspace
 from mptsc.loop import LoopConstants
 from mptsc.prediction import PredictionMode, prediction_matrices, ramp_then_hold
 from tuning.sim.estimator import build_observer
-from tuning.sim.loop_state import STATUS_DIVERGED, LoopRecord, RunSlot, new_record, start_state
+from tuning.sim.loop_state import STATUS_DIVERGED, LoopRecord, LoopState, RunSlot, new_record, start_state
 from tuning.sim.mpc import candidate_qps
 from tuning.sim.mpc_loop import run_mpc
 from tuning.sim.mptsc_loop import run_mptsc
@@ -101,6 +101,25 @@ def _lane_tables(tabs, c0, c1):  # pragma: no cover - compiled
     return lane_tables, new_workspace(lane_tables[0][0])
 
 
+def _scenario_start(plant_kind: int, scen: BatchScenarios, s: int, states: np.ndarray, seeds: np.ndarray, c0: int,
+                    c1: int, const: LoopConstants) -> tuple[np.ndarray, np.ndarray, RunSlot, LoopState]:
+    """Scenario *s* for candidates c0..c1: its plant parameters, the lanes' measurement noise
+    (linear plant; (n_l, 0) without), the run slot and the start state (from states[c0:c1, s])."""
+    n_l = c1 - c0
+    params = scen.plant_params[s]
+    n_run = scen.n_pre + int(scen.n_steps[s])
+    std = float(params[LINEAR_NOISE_INDEX]) if plant_kind == PLANT_LINEAR else 0.0
+    noise = np.zeros((n_l, n_run if std > 0.0 else 0))
+    if std > 0.0:
+        for c in range(n_l):
+            draw_noise(seeds[c0 + c, s], std, noise[c])
+    run = RunSlot(s, c0, float(scen.starts[s]), float(scen.targets[s]), float(scen.ff_starts[s]),
+                  float(scen.ff_targets[s]), scen.n_pre, int(scen.n_steps[s]))
+    state = start_state(plant_kind, params, np.ascontiguousarray(states[c0:c1, s]), const, run,
+                        np.full(n_l, scen.u0[s]))
+    return params, noise, run, state
+
+
 def run_batch(plant_kind: int, scen: BatchScenarios, states: np.ndarray, seeds: np.ndarray, tabs: StackedTables,
               use_pid: bool, pid_gains: np.ndarray, const: LoopConstants, rec: LoopRecord, lanes: int) -> None:
     """All candidates c x scenarios s, ``lanes`` candidates in lockstep per run: states (C, S,
@@ -122,24 +141,15 @@ def run_batch(plant_kind: int, scen: BatchScenarios, states: np.ndarray, seeds: 
         n_l = c1 - c0
         lane_tables, work = (None, None) if use_pid else _lane_tables(tabs, c0, c1)
         for s in range(n_s):
-            params = scen.plant_params[s]
-            n_run = scen.n_pre + int(scen.n_steps[s])
-            std = float(params[LINEAR_NOISE_INDEX]) if plant_kind == PLANT_LINEAR else 0.0
-            noise = np.zeros((n_l, n_run if std > 0.0 else 0))
-            if std > 0.0:
-                for c in range(n_l):
-                    draw_noise(seeds[c0 + c, s], std, noise[c])
-            run = RunSlot(s, c0, float(scen.starts[s]), float(scen.targets[s]), float(scen.ff_starts[s]),
-                          float(scen.ff_targets[s]), scen.n_pre, int(scen.n_steps[s]))
-            state = start_state(plant_kind, params, np.ascontiguousarray(states[c0:c1, s]), const, run,
-                                np.full(n_l, scen.u0[s]))
+            params, noise, run, state = _scenario_start(plant_kind, scen, s, states, seeds, c0, c1, const)
             if lane_tables is None:
                 pstate = np.zeros((n_l, PID_STATES))
                 pstate[:, 0] = scen.u0[s]  # bumpless: the integrator holds the start input
                 run_pid(plant_kind, params, noise, const, np.ascontiguousarray(pid_gains[c0:c1]), pstate, state,
                         run, rec)
             else:
-                run_mptsc(plant_kind, params, noise, const, lane_tables, work, state, run, rec, 0, n_run)
+                run_mptsc(plant_kind, params, noise, const, lane_tables, work, state, run, rec, 0,
+                          run.n_pre + run.n_steps)
             states[c0:c1, s] = state.x
 
 
@@ -456,17 +466,7 @@ def run_mpc_batch(setup: LoopSetup, params: list[dict], scen: BatchScenarios, st
         c1 = min(c0 + n_lane, n_c)
         n_l = c1 - c0
         for s in range(n_s):
-            params_s = scen.plant_params[s]
-            n_run = scen.n_pre + int(scen.n_steps[s])
-            std = float(params_s[LINEAR_NOISE_INDEX]) if setup.plant_kind == PLANT_LINEAR else 0.0
-            noise = np.zeros((n_l, n_run if std > 0.0 else 0))
-            if std > 0.0:
-                for c in range(n_l):
-                    draw_noise(seeds[c0 + c, s], std, noise[c])
-            run = RunSlot(s, c0, float(scen.starts[s]), float(scen.targets[s]), float(scen.ff_starts[s]),
-                          float(scen.ff_targets[s]), scen.n_pre, int(scen.n_steps[s]))
-            state = start_state(setup.plant_kind, params_s, np.ascontiguousarray(states[c0:c1, s]), const, run,
-                                np.full(n_l, scen.u0[s]))
+            params_s, noise, run, state = _scenario_start(setup.plant_kind, scen, s, states, seeds, c0, c1, const)
             lane_qps: list[list[DaqpQp]] = []
             for c in range(n_l):
                 built = qps[c0 + c]
