@@ -17,6 +17,9 @@
     channel = "vcan0"
     base_id = 0x100
     bitrate = 1000000          # optional; other python-can keywords in bus_kwargs = { ... }
+    node = "rig-a"             # optional, backend "ray" only: the actor runs on the ray node offering the
+                               # resource bench:rig-a (ray start ... --resources '{"bench:rig-a": 1}');
+                               # without node: on the driver's node
     [[hil.benches]]            # a bench over XCP (hil.host.xcp_backend; threads backend, pip install 'mptsc[xcp]')
     name = "bench-x"
     protocol = "xcp"           # default "mptsc-bench-1.0" (PROTOCOL.md)
@@ -28,6 +31,7 @@
 
 from __future__ import annotations
 
+import re
 from collections.abc import Mapping, Sequence
 from importlib.util import find_spec
 from pathlib import Path
@@ -42,12 +46,14 @@ from mptsc.config_io import StrictModel, config_folders, read_toml, validate
 from mptsc.errors import ConfigError
 from tuning.search.config import TuneConfig, validate_config
 
-__all__ = ["BenchEntry", "HilConfig", "RetryConfig", "load_campaign", "parse_campaign", "parse_hil_table",
-           "resolve_benches"]
+__all__ = ["BenchEntry", "HilConfig", "RetryConfig", "check_placement", "load_campaign", "parse_campaign",
+           "parse_hil_table", "resolve_benches"]
 
 
 #: formats of [hil] log_format (python-can writers) and measurement_format
 _FORMATS = {"log_format": ("blf", "asc", "mf4"), "measurement_format": ("npz", "mf4")}
+#: a bench's ``node``: the suffix of the ray resource ``bench:<node>`` (a host-name-like word)
+_NODE = re.compile(r"[A-Za-z0-9][A-Za-z0-9._-]{0,62}")
 
 
 class BenchEntry(StrictModel):
@@ -68,6 +74,15 @@ class BenchEntry(StrictModel):
     port: int | None = Field(default=None, ge=1, le=65535)
     xcp_master_id: int | None = Field(default=None, ge=0, le=0x7FF)
     xcp_slave_id: int | None = Field(default=None, ge=0, le=0x7FF)
+    node: str | None = None
+
+    @field_validator("node")
+    @classmethod
+    def _node(cls, v: str | None) -> str | None:
+        if v is not None and not _NODE.fullmatch(v):
+            raise ValueError("expected the name of the ray resource bench:<node> of the bench's PC: 1 to 63 "
+                             f"letters, digits, '.', '_' or '-', starting with a letter or digit; got {v!r}")
+        return v
 
     @property
     def needs_bus(self) -> bool:
@@ -186,9 +201,32 @@ def resolve_benches(hil: HilConfig, overrides: Mapping[str, Any] | None = None) 
     return out
 
 
+def check_placement(hil: HilConfig) -> None:
+    """A bench's ``node`` places its ray actor (``hil.host.ray_pool``); where no actor runs it
+    cannot apply, and is an error rather than ignored.
+
+    Raises:
+        ConfigError: ``hil.benches.N (NAME).node: ...`` for a bench with ``node`` under
+            ``backend = "threads"`` or with ``protocol = "xcp"`` (threads only).
+    """
+    for i, b in enumerate(hil.benches):
+        if b.node is None:
+            continue
+        where = f"hil.benches.{i} ({b.name}).node"
+        if b.protocol == "xcp":
+            raise ConfigError(f"{where}: an XCP bench runs with backend = \"threads\" only, in the driver's "
+                              "process; node (a ray actor's placement) does not apply")
+        if hil.backend != "ray":
+            raise ConfigError(f"{where}: places the bench's ray actor; backend = \"{hil.backend}\" runs every "
+                              "bench in the driver's process (set backend = \"ray\" or remove node)")
+
+
 def parse_hil_table(table: dict) -> HilConfig:
-    """The ``[hil]`` table validated (ConfigError naming ``hil.<field>``)."""
-    return validate(table, HilConfig, prefix="hil")
+    """The ``[hil]`` table validated (ConfigError naming ``hil.<field>``; a misplaced ``node``:
+    :func:`check_placement`)."""
+    hil = validate(table, HilConfig, prefix="hil")
+    check_placement(hil)
+    return hil
 
 
 def parse_campaign(data: dict, base: Path | Sequence[Path] | None) -> tuple[TuneConfig, HilConfig]:

@@ -2,7 +2,9 @@
 the benches of a campaign config (``configs/hil_vcan.toml``, ``configs/hil_pcan_example.toml``).
 
 * :func:`make_evaluator` - the :class:`hil.host.evaluator.HilEvaluator` of a campaign: benches
-  as ray actors (``[hil] backend = "ray"``) or threads (``"threads"``, e.g. python-can's
+  as ray actors (``[hil] backend = "ray"``; a bench's ``node`` pins its actor to the ray node
+  offering ``bench:<node>``, without it the actor runs on the driver's node,
+  :mod:`hil.host.ray_pool`) or threads (``"threads"``, e.g. python-can's
   in-process ``virtual`` bus), each bench's bus resolved once (command line > ``[[hil.benches]]``
   keys > environment > python-can config file, :mod:`hil.protocol.bus`) and filtered to its id
   window, screening, journal and bus logging in the run directory
@@ -32,6 +34,7 @@ from typing import Any
 from hil.config.campaign import (
     BenchEntry,
     HilConfig,
+    check_placement,
     load_campaign,
     parse_hil_table,
     resolve_benches,
@@ -104,6 +107,7 @@ def make_evaluator(config: Campaign | str | Path, run_dir: str | Path | None = N
     opened with that bench's id window as acceptance filter."""
     camp = config if isinstance(config, Campaign) else Campaign.load(config)
     tcfg, hil = camp.tuning, camp.hil
+    check_placement(hil)  # a Campaign built from a HilConfig object did not pass parse_hil_table
     buses = resolve_benches(hil, bus_overrides)
     h = ident_config_hash(tcfg, hil.bench_settings)
     policy = _policy(hil)
@@ -112,7 +116,7 @@ def make_evaluator(config: Campaign | str | Path, run_dir: str | Path | None = N
     if xcp and hil.backend == "ray":
         raise ConfigError(f"hil.backend: benches {xcp} speak XCP, which runs with backend = \"threads\" only")
     if hil.backend == "ray":
-        pool: Any = RayBenchPool([(b.name, cfg, b.base_id) for b, cfg in zip(hil.benches, buses, strict=True)],
+        pool: Any = RayBenchPool([(b.name, cfg, b.base_id, b.node) for b, cfg in zip(hil.benches, buses, strict=True)],
                                  config_hash=h, run_dir=rd, policy=policy,
                                  measurement_formats=hil.measurement_formats)
     else:

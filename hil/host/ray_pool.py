@@ -1,11 +1,20 @@
 """Benches as ray actors: one actor per bench (``max_restarts=0``, ``max_task_retries=0``: ray
 never repeats bench work on its own), one candidate at a time per actor; each actor opens its
 own bus from the bench's bus-config dict. Same interface as :class:`hil.host.pool.ThreadBenchPool`.
+
+Placement: a bench with a ``node`` (``[[hil.benches]] node = "rig-a"``) has its actor pinned to
+the ray node that offers the custom resource ``bench:rig-a`` (``ray start --address HEAD:PORT
+--resources '{"bench:rig-a": 1}'`` on the PC with the bench's CAN adapter; each actor holds
+:data:`BENCH_RESOURCE_SHARE` of it, so one PC may serve several benches); a bench without one runs
+on the driver's node (hard node affinity), never wherever ray finds room. A bench whose resource
+no node of the cluster offers is refused before any actor is made (:func:`check_bench_resources`):
+ray would otherwise keep the actor pending and the campaign would wait in silence.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import socket
+from collections.abc import Mapping, Sequence
 from dataclasses import asdict
 from typing import Any
 
@@ -15,6 +24,30 @@ from hil.host.runner import BenchRunner, RetryPolicy
 from tuning.errors import InfrastructureError
 
 _ACTOR = None
+
+#: how much of its node's ``bench:<node>`` resource one bench actor holds (a fraction: one
+#: ``ray start ... --resources '{"bench:rig-a": 1}'`` serves any number of benches of that PC)
+BENCH_RESOURCE_SHARE = 0.001
+
+
+def bench_resource(node: str) -> str:
+    """The custom ray resource a bench PC offers for ``node``: ``bench:<node>``."""
+    return f"bench:{node}"
+
+
+def check_bench_resources(benches: Sequence[tuple[str, str | None]], offered: Mapping[str, float]) -> None:
+    """Every (name, node) bench with a node finds ``bench:<node>`` among *offered* (the cluster's
+    resources, ``ray.cluster_resources()``).
+
+    Raises:
+        BenchUnreachable: one line naming each bench without its resource and the resource.
+    """
+    missing = [(name, bench_resource(node)) for name, node in benches
+               if node is not None and offered.get(bench_resource(node), 0.0) < BENCH_RESOURCE_SHARE]
+    if missing:
+        raise BenchUnreachable("; ".join(
+            f"bench {name}: no ray node offers the resource {res} (on the bench's PC: ray start --address "
+            f"HEAD:PORT --resources '{{\"{res}\": 1}}')" for name, res in missing))
 
 
 class _BenchActorImpl:
@@ -43,6 +76,12 @@ class _BenchActorImpl:
     def run_candidate(self, candidate_id: str, params: dict, jobs: list) -> list:
         return self._need_runner().run_candidate(candidate_id, params, jobs)
 
+    def node_info(self) -> dict:
+        """Where this actor runs: ray ``node_id`` and ``host`` name."""
+        import ray
+
+        return {"node_id": ray.get_runtime_context().get_node_id(), "host": socket.gethostname()}
+
     def close(self) -> None:
         if self.runner is not None:
             self.runner.close()
@@ -62,19 +101,36 @@ class RayBenchPool:
     """Benches driven by ray actors (ray must be initialised).
 
     Args:
-        benches: (name, bus_config, base_id) per bench.
+        benches: (name, bus_config, base_id, node) per bench; node None: the driver's node (see
+            the module doc).
         config_hash: expected controller-configuration hash.
         run_dir: run directory for the journals (None: none).
         policy: ``hil.host.runner.RetryPolicy``.
         measurement_formats: how the journals keep measurements (``hil.host.journal.Journal``).
+
+    Raises:
+        BenchUnreachable: a bench's node offers no ``bench:<node>`` in the cluster
+            (:func:`check_bench_resources`; no actor was made).
     """
 
-    def __init__(self, benches: Sequence[tuple[str, dict, int]], *, config_hash: int, run_dir: str | None,
-                 policy: Any, measurement_formats: tuple[str, ...] = ("npz",)) -> None:
+    def __init__(self, benches: Sequence[tuple[str, dict, int, str | None]], *, config_hash: int,
+                 run_dir: str | None, policy: Any, measurement_formats: tuple[str, ...] = ("npz",)) -> None:
+        import ray
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        check_bench_resources([(b[0], b[3]) for b in benches], ray.cluster_resources())
         cls = bench_actor_class()
+        here = NodeAffinitySchedulingStrategy(node_id=ray.get_runtime_context().get_node_id(), soft=False)
         self.names = [b[0] for b in benches]
-        self.actors = [cls.remote(n, cfg, base, config_hash, run_dir, asdict(policy), tuple(measurement_formats))
-                       for n, cfg, base in benches]
+        self.actors = [
+            (cls.options(scheduling_strategy=here) if node is None else
+             cls.options(resources={bench_resource(node): BENCH_RESOURCE_SHARE}))
+            .remote(n, cfg, base, config_hash, run_dir, asdict(policy), tuple(measurement_formats))
+            for n, cfg, base, node in benches]
+
+    def node_info(self) -> list[dict]:
+        """Where each bench's actor runs (``hil.benches`` order): ray ``node_id`` and ``host``."""
+        return [self._get(a.node_info.remote()) for a in self.actors]
 
     def _get(self, ref: Any) -> Any:
         import ray
