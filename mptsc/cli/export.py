@@ -101,6 +101,7 @@ def run(args: argparse.Namespace) -> int:
 
         beside = simulink_files(out.name, args.prefix, check.loop, check.tables.models[0],
                                 f"Provenance: params {args.params}, config {config_path.name}").items()
+    out.parent.mkdir(parents=True, exist_ok=True)  # --out into a folder that does not exist yet
     out.write_text(text, encoding="utf-8")
     print(f"wrote {out}")
     for name, body in beside:

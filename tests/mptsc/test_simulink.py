@@ -239,8 +239,7 @@ def test_cli_writes_the_api_beside_the_header(tmp_path, loop):
     _, _, const, tset = loop
     params = tmp_path / "p.toml"
     params.write_text("[params]\n" + "".join(f"{k} = {v!r}\n" for k, v in PARAMS.items()))
-    out = tmp_path / "cli"
-    out.mkdir()
+    out = tmp_path / "cli" / "new"  # a folder that does not exist yet: made
     done = mptsc("export", params, "--config", REPO / "configs" / "valve_sim.toml", "--simulink",
                  "--prefix", "knee", "--out", out / "knee.h")
     assert done.returncode == 0, done.stderr
