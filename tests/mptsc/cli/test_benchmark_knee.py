@@ -15,7 +15,7 @@ from mptsc.cli import main
 from tests.tuning.tune_helpers import tiny_valve_config, write_config
 from tuning.search.config import load_config
 
-pytestmark = pytest.mark.slow  # two tiny tuning runs and the timing, about 20 s
+pytestmark = pytest.mark.slow  # two tiny tuning runs and the timing, about 4 s on a warm numba cache
 
 
 def test_knees_of_an_mptsc_and_an_mpc_run(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
