@@ -129,7 +129,8 @@ def _mptsc(ev: SimulationEvaluator, cand: Candidate, min_seconds: float) -> tupl
     v_prev = np.concatenate([seen.v_prev[0, s, : n[s]] for s in range(len(scenarios))])
     keep = np.all(np.isfinite(z), axis=1) & np.all(np.isfinite(x_f), axis=1)
     pattern = np.asarray(ev.setup.pattern, dtype=np.float64)
-    step_ns, call_s, loop_s = [], [], []
+    step_ns, call_s = [], []
+    loop_s, counts = [], []  # per local model: the mean in-loop step and its samples
     clock = np.zeros(2, dtype=np.int64)
     for m in sorted(set(model[keep].tolist())):
         rows = keep & (model == m)
@@ -144,8 +145,9 @@ def _mptsc(ev: SimulationEvaluator, cand: Candidate, min_seconds: float) -> tupl
             t0 = time.perf_counter_ns()
             _choose(tables, pattern, float(vm[k]), zm[k], fm[k], work)
             call_s.append((time.perf_counter_ns() - t0) * 1e-9)
-        loop_s.extend([_in_loop_seconds(tables, pattern, vm, zm, fm, min_seconds)] * zm.shape[0])
-    mean_loop = float(np.mean(loop_s)) * 1e6
+        loop_s.append(_in_loop_seconds(tables, pattern, vm, zm, fm, min_seconds))
+        counts.append(zm.shape[0])
+    mean_loop = float(np.average(loop_s, weights=counts)) * 1e6
     return int(keep.sum()), {"step": step_statistics(np.concatenate(step_ns) * 1e-9),
                              "in loop": {"median": mean_loop, "p99": mean_loop, "max": mean_loop},
                              "python call": step_statistics(np.asarray(call_s))}
